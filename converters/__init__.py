@@ -1,0 +1,1 @@
+"""Raw recordings (ROS bags, MCAP, rtabmap databases) to canonical sequences."""

@@ -1,0 +1,1 @@
+"""The benchmark server and its hosted submissions."""

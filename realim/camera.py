@@ -1,0 +1,58 @@
+"""Camera models: pinhole with OpenCV plumb-bob distortion, in the optical frame (z forward, x right, y down)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """A pinhole camera with optional plumb-bob distortion (k1, k2, p1, p2, k3), as ROS CameraInfo gives it.
+
+    Pixel (u, v) = (0, 0) is the centre of the top-left pixel, as in OpenCV and ROS.
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def K(self) -> NDArrayF64:
+        """(3, 3) intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, hfov_rad: float) -> "PinholeCamera":
+        """Square-pixel, centred, distortion-free camera with the given horizontal field of view."""
+        f = 0.5 * width / np.tan(0.5 * hfov_rad)
+        return cls(width=width, height=height, fx=f, fy=f, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0)
+
+    def project(self, points_cam: NDArrayFloat) -> tuple[NDArrayF64, NDArrayBool]:
+        """Project optical-frame points to pixels.
+
+        Args:
+            points_cam: (..., 3) points in the optical frame, metres.
+
+        Returns:
+            (..., 2) pixel coordinates (u, v), and (...,) True where the point is in front of the camera and
+            inside the image.
+        """
+        p = np.asarray(points_cam, dtype=np.float64)
+        z = p[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = p[..., 0] / z, p[..., 1] / z
+        k1, k2, p1, p2, k3 = self.distortion
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        uv = np.stack([self.fx * xd + self.cx, self.fy * yd + self.cy], axis=-1)
+        u, v = uv[..., 0], uv[..., 1]
+        visible = (z > 1e-6) & (u >= -0.5) & (u < self.width - 0.5) & (v >= -0.5) & (v < self.height - 0.5)
+        return uv, np.asarray(visible & np.isfinite(u) & np.isfinite(v))

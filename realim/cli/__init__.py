@@ -1,0 +1,57 @@
+"""The `realim` command: a thin click shell over library functions.
+
+Each subcommand lives in a module of its own here and registers itself on `cli`. Any `RealimError` becomes one
+line on stderr and exit status 2; click's own usage errors also exit 2.
+"""
+
+import sys
+from typing import Any
+
+import click
+
+from realim import __version__
+from realim.errors import RealimError
+
+CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+
+
+class RealimGroup(click.Group):
+    """A click group that reports `RealimError`s as one line and exit status 2, never a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        """Run the subcommand, translating realim's errors."""
+        try:
+            return super().invoke(ctx)
+        except RealimError as err:
+            click.echo(f"realim: error: {err}", err=True)
+            ctx.exit(2)
+        except KeyboardInterrupt:
+            click.echo("realim: interrupted; nothing half-written was left behind", err=True)
+            ctx.exit(130)
+
+
+@click.group(cls=RealimGroup, context_settings=CONTEXT)
+@click.version_option(__version__, "-V", "--version", prog_name="realim")
+def cli() -> None:
+    """realim: the Real-IM dataset toolkit, simulator (Sim-IM) and benchmark.
+
+    \b
+    Start with:  realim demo            (simulate, validate and summarise a small dataset)
+                 realim synth --help    (make simulated data)
+    """
+
+
+def _register() -> None:
+    # Command modules import their heavy libraries inside the command bodies, so start-up stays fast.
+    from realim.cli import data_commands, synth_command
+
+    for command in (*data_commands.COMMANDS, *synth_command.COMMANDS):
+        cli.add_command(command)
+
+
+_register()
+
+
+def main() -> None:
+    """Console entry point."""
+    sys.exit(cli.main(prog_name="realim"))

@@ -1,0 +1,5 @@
+"""Commands that run the simulator: synth."""
+
+import click
+
+COMMANDS: list[click.Command] = []

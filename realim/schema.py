@@ -1,0 +1,38 @@
+"""JSON Schemas shipped under schemas/ (installed as realim.schemas) and checking documents against them."""
+
+import json
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import jsonschema
+
+
+@cache
+def load_schema(name: str) -> dict[str, Any]:
+    """The parsed schema `schemas/<name>.schema.json` (e.g. "sequence", "dataset", "split")."""
+    text = resources.files("realim.schemas").joinpath(f"{name}.schema.json").read_text(encoding="utf-8")
+    schema: dict[str, Any] = json.loads(text)
+    return schema
+
+
+@cache
+def _validator(name: str) -> jsonschema.protocols.Validator:
+    schema = load_schema(name)
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)  # type: ignore[no-any-return]
+
+
+def schema_errors(document: Any, name: str) -> list[tuple[str, str]]:
+    """Check a parsed document against a schema.
+
+    Returns:
+        (field, message) per violation, field as a dotted path ("time.start", "sequences[2].id"), sorted by
+        field; empty when the document conforms.
+    """
+    out = []
+    for err in _validator(name).iter_errors(document):
+        field = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err.absolute_path).lstrip(".")
+        out.append((field or "(top level)", err.message))
+    return sorted(out)

@@ -1,0 +1,1 @@
+"""JSON Schemas of realim's file formats, loaded with importlib.resources."""
