@@ -9,6 +9,7 @@ from typing import Any, Final
 from realim import __version__
 from realim.errors import FormatError
 from realim.io import atomic_dir, read_json, sha256_file, write_json
+from realim.schema import schema_errors
 from realim.sequence import MANIFEST, Sequence, SequenceReader, write_sequence_files
 
 DATASET_FORMAT: Final = "realim-dataset"
@@ -191,17 +192,38 @@ class DatasetReader:
         """Names of the dataset's split files."""
         return list(self.manifest.get("splits", {}))
 
-    def split(self, name: str) -> Split:
-        """Load a split by name.
+    def split(self, name_or_file: str) -> Split:
+        """Load one of the dataset's splits by name, or a split file by path, checked against the dataset.
 
         Raises:
-            FormatError: unknown split or malformed split file.
+            FormatError: unknown split, or a split file that breaks the schema, overlaps sets or names
+                sequences the dataset lacks.
         """
         splits = self.manifest.get("splits", {})
-        if name not in splits:
-            msg = f"{self.path}: no split '{name}' (has {', '.join(splits) or 'none'})"
+        if name_or_file in splits:
+            path = self.path / splits[name_or_file]["path"]
+        elif Path(name_or_file).suffix == ".json" and Path(name_or_file).is_file():
+            path = Path(name_or_file)
+        else:
+            msg = f"{self.path}: no split '{name_or_file}' (has {', '.join(splits) or 'none'}; or pass a split file)"
             raise FormatError(msg)
-        return Split.from_json(read_json(self.path / splits[name]["path"]))
+        doc = read_json(path)
+        errors = schema_errors(doc, "split")
+        if errors:
+            msg = f"{path}: {errors[0][0]}: {errors[0][1]}"
+            raise FormatError(msg)
+        try:
+            split = Split.from_json(doc)
+        except ValueError as err:
+            msg = f"{path}: {err}"
+            raise FormatError(msg) from err
+        known = set(self.sequence_ids)
+        for set_name, ids in split.sets.items():
+            unknown = [i for i in ids if i not in known]
+            if unknown:
+                msg = f"{path}: sets.{set_name} names sequence '{unknown[0]}', which the dataset lacks"
+                raise FormatError(msg)
+        return split
 
 
 def open_dataset(path: Path) -> DatasetReader:

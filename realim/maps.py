@@ -107,6 +107,10 @@ class OccupancyGrid:
         out[ok] = self.data[rc[ok][:, 0], rc[ok][:, 1]]
         return out
 
+    def occupied_at(self, xy_m: NDArrayFloat) -> NDArrayBool:
+        """(...,) True where points (..., 2) in `map`, metres, fall on occupied cells (never off the grid)."""
+        return np.asarray(self.value_at(xy_m) >= OCCUPIED_THRESH * 100)
+
     def clearance_field(self) -> NDArrayF64:
         """(H, W) distance from each cell centre to the nearest cell that is not free, metres (cached)."""
         if "free" not in self._clearance_cache:

@@ -12,5 +12,15 @@ NDArrayInt = npt.NDArray[np.integer[Any]]
 NDArrayBool = npt.NDArray[np.bool_]
 NDArrayU8 = npt.NDArray[np.uint8]
 NDArrayI8 = npt.NDArray[np.int8]
+NDArrayStr = npt.NDArray[np.str_]
 
-__all__ = ["NDArrayBool", "NDArrayF32", "NDArrayF64", "NDArrayFloat", "NDArrayI8", "NDArrayInt", "NDArrayU8"]
+__all__ = [
+    "NDArrayBool",
+    "NDArrayF32",
+    "NDArrayF64",
+    "NDArrayFloat",
+    "NDArrayI8",
+    "NDArrayInt",
+    "NDArrayStr",
+    "NDArrayU8",
+]

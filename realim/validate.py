@@ -75,7 +75,8 @@ def _human_problems(path: Path, a: dict[str, np.ndarray], manifest: dict[str, An
     for key in sorted(set(a) - {"t", "joints", "conf", "interpolated"}):
         yield Problem(path, key, "unknown array (allowed: t, joints, conf, interpolated)")
     t, joints, conf = a["t"], a["joints"], a["conf"]
-    yield from _stamp_problems(path, "t", t)
+    stamp_problems = list(_stamp_problems(path, "t", t))
+    yield from stamp_problems
     n = t.shape[0] if t.ndim == 1 else -1
     if joints.shape != (n, NUM_JOINTS, 3) or joints.dtype != np.float32:
         yield Problem(path, "joints", f"must be ({n}, 18, 3) float32, got {joints.dtype} {joints.shape}")
@@ -108,7 +109,7 @@ def _human_problems(path: Path, a: dict[str, np.ndarray], manifest: dict[str, An
         absent = np.setdiff1d(np.arange(NUM_JOINTS), present)
         if absent.size and not missing[:, absent].all():
             yield Problem(path, "joints", f"joints {absent.tolist()} are not in joints_present but hold values")
-    if t.ndim == 1 and t.size >= 2 and np.isfinite(t[[0, -1]]).all():
+    if not stamp_problems:
         yield from _span_problems(path, manifest, t)
 
 

@@ -43,9 +43,9 @@ def cli() -> None:
 
 def _register() -> None:
     # Command modules import their heavy libraries inside the command bodies, so start-up stays fast.
-    from realim.cli import data_commands, synth_command
+    from realim.cli import data_commands, protocol_commands, synth_command
 
-    for command in (*data_commands.COMMANDS, *synth_command.COMMANDS):
+    for command in (*data_commands.COMMANDS, *synth_command.COMMANDS, *protocol_commands.COMMANDS):
         cli.add_command(command)
 
 

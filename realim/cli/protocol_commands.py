@@ -1,0 +1,190 @@
+"""Commands of the benchmark protocol: splits, windows, predict (baselines), score."""
+
+import json
+from pathlib import Path
+
+import click
+
+from realim.cli.options import existing_path, new_path
+
+protocol_option = click.option(
+    "--protocol", default="realim-v1", show_default=True, help="Protocol name (realim-v1, paper) or protocol file."
+)
+split_option = click.option(
+    "--split", default="default", show_default=True, help="Split name in the dataset, or a split file."
+)
+set_option = click.option("--set", "set_name", default="test", show_default=True, help="Set of the split to use.")
+dataset_option = click.option("--dataset", "dataset_path", type=existing_path, required=True, help="Dataset folder.")
+
+
+@click.group()
+def splits() -> None:
+    """List, check and make splits of a dataset.
+
+    \b
+    Example:
+        realim splits list realim-demo/sim-im
+        realim splits make realim-demo/sim-im --kind cross-building --test-building hb -o xb.json
+    """
+
+
+@splits.command("list")
+@click.argument("dataset_path", type=existing_path)
+def splits_list(dataset_path: Path) -> None:
+    """Print each split of a dataset with its set sizes."""
+    from realim.dataset import open_dataset
+
+    ds = open_dataset(dataset_path)
+    for name in ds.split_names:
+        split = ds.split(name)
+        sets = ", ".join(f"{k} {len(v)}" for k, v in split.sets.items())
+        click.echo(f"{name:<16} {sets:<32} {split.description}")
+
+
+@splits.command("check")
+@click.argument("dataset_path", type=existing_path)
+@click.argument("split_file", type=existing_path)
+def splits_check(dataset_path: Path, split_file: Path) -> None:
+    """Check a split file against a dataset (schema, known sequences, disjoint sets)."""
+    from realim.dataset import open_dataset
+
+    split = open_dataset(dataset_path).split(str(split_file))
+    click.echo(
+        f"{split_file}: valid split '{split.name}' (" + ", ".join(f"{k} {len(v)}" for k, v in split.sets.items()) + ")"
+    )
+
+
+@splits.command("make")
+@click.argument("dataset_path", type=existing_path)
+@click.option(
+    "--kind",
+    type=click.Choice(["by-sequence", "cross-building", "authors"]),
+    required=True,
+    help="by-sequence (seeded shuffle), cross-building (held-out buildings), authors (Real-IM by name).",
+)
+@click.option(
+    "--test-building", "test_buildings", multiple=True, help="Held-out building (cross-building; repeatable)."
+)
+@click.option("--seed", default=0, show_default=True, help="Seed of the shuffle and the validation carve.")
+@click.option("--val-fraction", default=0.1, show_default=True, help="Share of training sequences held out for val.")
+@click.option("-o", "--out", type=new_path, required=True, help="Split file to write (never overwritten).")
+def splits_make(
+    dataset_path: Path, kind: str, test_buildings: tuple[str, ...], seed: int, val_fraction: float, out: Path
+) -> None:
+    """Write a new split file for a dataset (the dataset itself is never modified)."""
+    from realim.dataset import open_dataset
+    from realim.io import atomic_file, write_json
+    from realim.splits import authors_realim, by_sequence, cross_building
+
+    ds = open_dataset(dataset_path)
+    ids = ds.sequence_ids
+    if kind == "by-sequence":
+        split = by_sequence(ids, seed=seed, val_fraction=val_fraction)
+    elif kind == "cross-building":
+        buildings = {e["id"]: e["building"] for e in ds.manifest["sequences"]}
+        split = cross_building(buildings, test_buildings=test_buildings or None, seed=seed, val_fraction=val_fraction)
+    else:
+        split = authors_realim(ids, seed=seed, val_fraction=val_fraction)
+    with atomic_file(out) as tmp:
+        write_json(tmp, split.to_json())
+    click.echo(f"wrote {out}: " + ", ".join(f"{k} {len(v)}" for k, v in split.sets.items()))
+
+
+@click.command()
+@dataset_option
+@split_option
+@set_option
+@protocol_option
+@click.option(
+    "--map",
+    "map_variant",
+    type=click.Choice(["full", "partial", "unknown"]),
+    default="full",
+    show_default=True,
+    help="Local map variant (the paper's ablations).",
+)
+@click.option("-o", "--out", type=new_path, required=True, help="Output .npz (never overwritten).")
+def windows(dataset_path: Path, split: str, set_name: str, protocol: str, map_variant: str, out: Path) -> None:
+    """Export the model inputs of a set's windows WITHOUT their futures (for a hidden-test benchmark).
+
+    Writes window ids, histories in the map and actor frames, actor transforms and local maps.
+
+    \b
+    Example:
+        realim windows --dataset realim-demo/sim-im --split default --set test -o test-inputs.npz
+    """
+    from realim.dataset import open_dataset
+    from realim.inputs import MapVariant, WindowDataset, export_inputs
+    from realim.protocol import load_protocol
+
+    proto = load_protocol(protocol)
+    ds = open_dataset(dataset_path)
+    wds = WindowDataset(ds, split, set_name, proto, map_variant=MapVariant(map_variant))
+    meta = {"name": ds.name, "version": str(ds.manifest.get("version", ""))}
+    n = export_inputs(wds, out, dataset_meta=meta, split=split, set_name=set_name)
+    click.echo(f"wrote {out}: {n} windows of {split}/{set_name} under {proto.name}, futures withheld")
+
+
+@click.command()
+@click.option(
+    "--method",
+    type=click.Choice(["zero", "cv", "kalman", "oracle"]),
+    required=True,
+    help="Baseline: zero velocity, constant velocity, Kalman filter (tuned on train), or the oracle.",
+)
+@dataset_option
+@split_option
+@set_option
+@protocol_option
+@click.option("-o", "--out", type=new_path, required=True, help="Prediction file to write (never overwritten).")
+def predict(method: str, dataset_path: Path, split: str, set_name: str, protocol: str, out: Path) -> None:
+    """Write a prediction file of a baseline for a set of a split.
+
+    `oracle` writes the true futures (pipeline checks, upper bounds); its metadata marks it and the benchmark
+    server refuses it.
+
+    \b
+    Example:
+        realim predict --method cv --dataset realim-demo/sim-im --split default -o cv.npz
+    """
+    from realim.dataset import open_dataset
+    from realim.models.baselines import predict_baseline
+    from realim.prediction import write_prediction
+    from realim.protocol import load_protocol
+
+    proto = load_protocol(protocol)
+    pred = predict_baseline(method, open_dataset(dataset_path), split, set_name, proto)
+    write_prediction(out, pred)
+    click.echo(f"wrote {out}: {method} forecasts of {pred.window_ids.size} windows ({split}/{set_name}, {proto.name})")
+
+
+@click.command()
+@click.argument("prediction", type=existing_path)
+@dataset_option
+@split_option
+@set_option
+@protocol_option
+@click.option("--json", "json_out", type=new_path, help="Also write the full result as JSON (never overwritten).")
+def score(
+    prediction: Path, dataset_path: Path, split: str, set_name: str, protocol: str, json_out: Path | None
+) -> None:
+    """Validate a prediction file and score it, printing a table laid out like the paper's Table II.
+
+    \b
+    Example:
+        realim score cv.npz --dataset realim-demo/sim-im --split default --json cv-score.json
+    """
+    from realim.dataset import open_dataset
+    from realim.io import atomic_file
+    from realim.protocol import load_protocol
+    from realim.score import format_table, score_file
+
+    proto = load_protocol(protocol)
+    result = score_file(prediction, open_dataset(dataset_path), split, set_name, proto)
+    if json_out is not None:
+        with atomic_file(json_out) as tmp:
+            tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    click.echo(format_table(result))
+
+
+COMMANDS: list[click.Command] = [splits, windows, predict, score]

@@ -1,0 +1,64 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from realim.dataset import open_dataset
+from realim.errors import FormatError, OutputExistsError
+from realim.sequence import SequenceReader, read_sequence, write_sequence
+from realim.validate import validate_sequence
+
+
+def first_sequence(dataset: Path) -> Path:
+    return dataset / open_dataset(dataset).manifest["sequences"][0]["path"]
+
+
+def test_round_trip_is_lossless(sim_dataset: Path, tmp_path: Path) -> None:
+    seq = read_sequence(first_sequence(sim_dataset))
+    out = write_sequence(seq, tmp_path / seq.meta.id)
+    back = read_sequence(out)
+    assert back.meta == seq.meta
+    for a, b in ((back.human.t, seq.human.t), (back.human.joints_map, seq.human.joints_map),
+                 (back.human.conf, seq.human.conf), (back.human.interpolated, seq.human.interpolated),
+                 (back.robot.t, seq.robot.t), (back.robot.T_map_base, seq.robot.T_map_base),
+                 (back.robot.source, seq.robot.source), (back.grid.data, seq.grid.data),
+                 (back.cloud.points_map, seq.cloud.points_map), (back.cloud.colors, seq.cloud.colors)):  # fmt: skip
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+    assert back.grid.resolution_m == seq.grid.resolution_m and back.grid.origin_xy_m == seq.grid.origin_xy_m
+    assert validate_sequence(out) == []
+    # the rewritten data files are byte-identical to the originals
+    src = json.loads((first_sequence(sim_dataset) / "sequence.json").read_text())["files"]
+    assert json.loads((out / "sequence.json").read_text())["files"] == src
+
+
+def test_write_refuses_to_overwrite(sim_dataset: Path, tmp_path: Path) -> None:
+    seq = read_sequence(first_sequence(sim_dataset))
+    out = write_sequence(seq, tmp_path / "s")
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(OutputExistsError, match="exists already"):
+        write_sequence(seq, out)
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_path_only_sequence_is_valid(sim_dataset: Path, tmp_path: Path) -> None:
+    seq = read_sequence(first_sequence(sim_dataset))
+    joints = np.full_like(seq.human.joints_map, np.nan)
+    joints[:, 17] = seq.human.joints_map[:, 17]
+    conf = np.zeros_like(seq.human.conf)
+    conf[:, 17] = 1.0
+    from dataclasses import replace
+
+    path_only = replace(seq, meta=replace(seq.meta, joints_present=(17,)),
+                        human=replace(seq.human, joints_map=joints, conf=conf))  # fmt: skip
+    out = write_sequence(path_only, tmp_path / "path-only")
+    assert validate_sequence(out) == []
+    assert SequenceReader(out).meta.joints_present == (17,)
+
+
+def test_reader_errors(tmp_path: Path) -> None:
+    with pytest.raises(FormatError, match="not a realim sequence"):
+        SequenceReader(tmp_path)
+    (tmp_path / "sequence.json").write_text(json.dumps({"format": "realim-sequence", "format_version": 9}))
+    with pytest.raises(FormatError, match="format_version 9 is not supported"):
+        _ = SequenceReader(tmp_path).manifest
