@@ -1,6 +1,6 @@
 """Generation time and size of the five default Sim-IM buildings (the table in docs/sim/buildings.md).
 
-Run: .venv/bin/python benchmarks/bench_building.py [--repeats 3] [--plans]
+Run: .venv/bin/python -m benchmarks.bench_building [--repeats 3] [--plans]
 
 Times are the median of `repeats` runs on one core: `build` is plan + grid + mesh (`default_building`),
 `cloud` is `surface_cloud` with its defaults. Prints a Markdown table; `--plans` adds a text picture of
@@ -8,34 +8,19 @@ each plan (the figures of docs/sim/buildings.md).
 """
 
 import argparse
-import os
-import statistics
-import time
-from collections.abc import Callable
 from functools import partial
-from typing import TypeVar
 
 import numpy as np
 
+from benchmarks.common import median_time, pin_one_core
 from realim.sim.building import DEFAULT_BUILDINGS, Building, SurfacePart, default_building, surface_cloud
 from realim.sim.floorplan import PlaceKind, rect_mask
 from realim.typing import NDArrayBool, NDArrayF64
 
-T = TypeVar("T")
 COLUMNS = (
     "code", "seed", "walkable m", "free m²", "L/T/X", "halls", "rooms", "dead ends", "pillars", "benches",
     "triangles", "wall boxes", "cloud points", "build s", "cloud s",
 )  # fmt: skip
-
-
-def median_time(fn: Callable[[], T], repeats: int) -> tuple[float, T]:
-    """Median wall time of `repeats` (>= 1) calls, seconds, and the first call's result."""
-    times, results = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        results.append(fn())
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), results[0]
 
 
 def row(b: Building, n_points: int, build_s: float, cloud_s: float) -> list[str]:
@@ -89,7 +74,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--plans", action="store_true", help="also print a text picture of each plan")
     args = parser.parse_args()
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as the speed budget states
+    pin_one_core()
     print("| " + " | ".join(COLUMNS) + " |")
     print("|" + "---|" * len(COLUMNS))
     buildings = []

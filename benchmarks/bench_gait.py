@@ -1,6 +1,6 @@
 """Time to pose a 4-minute walk at 30 Hz with the procedural gait (median of 3 runs, one core).
 
-Run: .venv/bin/python benchmarks/bench_gait.py [--repeats 3] [--capture /work/shared/data/mocap-walk-bandai]
+Run: .venv/bin/python -m benchmarks.bench_gait [--repeats 3] [--capture /work/shared/data/mocap-walk-bandai]
 
 The walk turns, changes speed, pauses three times and side-steps for 20 s. With `--capture DIR` it also
 prints the time to retarget the dataset-2 "walk_normal" takes onto the same walk, and the comparison with
@@ -9,14 +9,11 @@ take's speed (mean over takes), and the default actor's proportions.
 """
 
 import argparse
-import os
-import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.common import median_time, pin_one_core
 from realim.sim.actor import body_from_joints, mean_body
 from realim.sim.bvh import load_motion, retarget_walk
 from realim.sim.gait import GaitStyle, pose_walk
@@ -49,16 +46,6 @@ def benchmark_walk(duration_s: float = 240.0) -> Walk:
     return walk_from_speed(speed, 0.35 * np.sin(2.0 * np.pi * t / 23.0), crab, 0.5 * np.sin(t / 3.0))
 
 
-def median_time_s(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time of `repeats` calls, seconds."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def capture_comparison(directory: Path) -> list[str]:
     """Markdown rows: metric | real capture (mean over takes) | Sim-IM gait."""
     pairs: list[tuple[GaitStats, GaitStats]] = []
@@ -88,13 +75,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--capture", type=Path, help="folder with the Bandai Namco dataset-2 walk_normal BVH files")
     args = parser.parse_args()
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as the speed budget states
+    pin_one_core()
     walk, body = benchmark_walk(), mean_body()
-    pose_s = median_time_s(lambda: pose_walk(walk, body, np.random.default_rng(0)), args.repeats)
+    pose_s, _ = median_time(lambda: pose_walk(walk, body, np.random.default_rng(0)), args.repeats)
     print(f"pose_walk, {walk.t_s.size} frames (4 min at 30 Hz): {pose_s:.3f} s (median of {args.repeats})")
     if args.capture is not None:
         clips = [load_motion(path) for path in sorted(args.capture.glob("dataset-2_walk_normal_*.bvh"))]
-        retarget_s = median_time_s(lambda: retarget_walk(walk, body, clips), args.repeats)
+        retarget_s, _ = median_time(lambda: retarget_walk(walk, body, clips), args.repeats)
         print(f"retarget_walk, same walk, {len(clips)} takes: {retarget_s:.3f} s (median of {args.repeats})")
         print("\n".join(capture_comparison(args.capture)))
 

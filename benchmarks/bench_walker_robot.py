@@ -1,13 +1,14 @@
 """Time to simulate a 4-minute walk and its follow-ahead robot on a 60 m x 40 m floor (median of 3 runs).
 
 Also prints what the runs look like (the figures in docs/sim/walkers-and-robot.md).
-Run: .venv/bin/python benchmarks/bench_walker_robot.py
+Run: .venv/bin/python -m benchmarks.bench_walker_robot
 """
 
 import time
 
 import numpy as np
 
+from benchmarks.common import pin_one_core
 from realim.maps import OccupancyGrid
 from realim.sequence import RobotTrack
 from realim.sim.planner import grid_from_boxes
@@ -20,18 +21,12 @@ RUNS = 3
 
 def floor() -> OccupancyGrid:
     """A 60 m x 40 m floor at 0.05 m: a ladder of 2 m corridors (one 1.6 m), three halls behind 1.2 m doors."""
-    Box = tuple[float, float, float, float]
-    corridors: list[Box] = [(0, 60, 4, 6), (0, 60, 19, 21), (0, 60, 34, 36)]
-    rungs: list[Box] = [(x, x + 2.0, 4, 36) for x in (2.0, 18.0, 40.0, 56.0)] + [(29.2, 30.8, 6, 19)]
-    halls: list[Box] = [(6, 16, 8, 17), (44, 54, 22, 32), (22, 36, 23, 32)]
-    doors: list[Box] = [
-        (10, 11.2, 6, 8),
-        (10, 11.2, 17, 19),
-        (48, 49.2, 21, 22),
-        (48, 49.2, 32, 34),
-        (28, 29.2, 21, 23),
-    ]
-    pillars = [(10.5, 11.5, 12, 13), (28.5, 29.5, 27, 28), (48, 49, 26.5, 27.5)]
+    corridors = [(0.0, 60.0, 4.0, 6.0), (0.0, 60.0, 19.0, 21.0), (0.0, 60.0, 34.0, 36.0)]
+    rungs = [(x, x + 2.0, 4.0, 36.0) for x in (2.0, 18.0, 40.0, 56.0)] + [(29.2, 30.8, 6.0, 19.0)]
+    halls = [(6.0, 16.0, 8.0, 17.0), (44.0, 54.0, 22.0, 32.0), (22.0, 36.0, 23.0, 32.0)]
+    doors = [(10.0, 11.2, 6.0, 8.0), (10.0, 11.2, 17.0, 19.0), (48.0, 49.2, 21.0, 22.0), (48.0, 49.2, 32.0, 34.0),
+             (28.0, 29.2, 21.0, 23.0)]  # fmt: skip
+    pillars = [(10.5, 11.5, 12.0, 13.0), (28.5, 29.5, 27.0, 28.0), (48.0, 49.0, 26.5, 27.5)]
     return grid_from_boxes(corridors + rungs + halls + doors, pillars)
 
 
@@ -57,6 +52,7 @@ def figures(grid: OccupancyGrid, walk: Walk, robot: RobotTrack) -> dict[str, flo
 
 def main() -> None:
     """Print the median walk, robot and total times, and the runs' figures (mean and range)."""
+    pin_one_core()
     grid = floor()
     grid.clearance_field()  # cached on the grid; the building generator computes it once per floor
     walk_s, robot_s, runs = [], [], []

@@ -70,7 +70,7 @@ def summarize_sequence(reader: SequenceReader) -> SequenceSummary:
         human_rate_hz=1.0 / dt,
         robot_rate_hz=float(1.0 / np.median(np.diff(r.t))),
         human_frames=int(t.size),
-        coverage=min(1.0, observed / (duration / dt + 1.0)),
+        coverage=min(1.0, observed / (round(duration / dt) + 1)),
         gaps=int(gap_mask.sum()),
         longest_gap_s=float(steps[gap_mask].max()) if gap_mask.any() else 0.0,
         interpolated_frames=int(h.interpolated.sum()),

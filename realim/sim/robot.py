@@ -151,7 +151,7 @@ class RobotParams:
         radius_m: footprint radius; the footprint always stays on free cells.
         clearance_margin_m: the reference is pushed this far beyond the footprint from walls.
         keep_out_m: inside this distance from the person's root the robot is pushed away from them.
-        pass_offset_m: lateral offset beside the person's turning point at a U-turn.
+        pass_offset_m: sideways offset of the reference while it passes the person before their U-turn.
         uturn_window_m: half the path length over which a U-turn of the person is detected.
     """
 

@@ -16,9 +16,8 @@ from realim.sim.building import DEFAULT_BUILDINGS, Building, BuildingSpec, make_
 from realim.sim.bvh import Motion, load_motion, retarget_walk
 from realim.sim.floorplan import PlaceKind
 from realim.sim.gait import pose_walk
-from realim.sim.robot import points_in_view, simulate_robot
+from realim.sim.robot import person_in_view, simulate_robot
 from realim.sim.walker import StyleCode, Walk, WalkerParams, simulate_walk
-from realim.skeleton import Joint
 from realim.splits import by_sequence, cross_building
 
 # Real-IM was recorded in 2023; stamps start on a fixed date so that the same seed gives the same bytes.
@@ -158,7 +157,7 @@ def simulate_sequence(
         T_map_base=robot_rel.T_map_base,
         source=np.full(robot_rel.t.size, PoseSource.TRUTH, dtype=np.uint8),
     )
-    in_view = points_in_view(robot_rel, joints[:, [Joint.HIP_CENTER, Joint.LEFT_SHOULDER, Joint.RIGHT_SHOULDER]]).all(1)
+    in_view = person_in_view(robot_rel, walk, grid=building.grid)
     lead = np.linalg.norm(robot.T_map_base[:, :2, 3] - joints[:, 17, :2], axis=1)
     report = {
         "dropped_frames": {},

@@ -108,10 +108,28 @@ def test_building_grid_is_the_sequence_map(sequences: list, sim_config: SynthCon
 def test_config_errors_and_no_overwrite(sim_dataset: Path, sim_config: SynthConfig, tmp_path: Path) -> None:
     with pytest.raises(SimError, match="at least 1"):
         SynthConfig(buildings=0)
-    with pytest.raises(SimError, match="outside 0.1..120"):
+    with pytest.raises(SimError, match=r"outside 0\.1\.\.120"):
         SynthConfig(minutes=0.0)
     with pytest.raises(SimError, match=r"no \.bvh files"):
         synth_canonical(tmp_path / "x", SynthConfig(buildings=1, minutes=0.2, motion_dir=tmp_path), progress=False)
     assert not (tmp_path / "x").exists()
     with pytest.raises(OutputExistsError):
         synth_canonical(sim_dataset, sim_config, progress=False)
+
+
+MOCAP = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap-walk-bandai"
+
+
+@pytest.mark.skipif(not MOCAP.is_dir(), reason="real motion capture (../shared/data) not present")
+def test_retargeted_real_motion_makes_a_valid_dataset(tmp_path: Path) -> None:
+    from realim.validate import validate_path
+
+    config = SynthConfig(buildings=1, sequences_per_building=1, minutes=0.3, seed=5, motion_dir=MOCAP)
+    out = synth_canonical(tmp_path / "mocap", config, progress=False)
+    assert validate_path(out) == []
+    ds = open_dataset(out)
+    seq = ds.sequence("ha_f1_seq1").load()
+    assert seq.meta.source["simulator"]["gait"] == "bvh-retarget"
+    lengths = bone_lengths(seq.human.joints_map.astype(np.float64))
+    assert (lengths.max(0) - lengths.min(0)).max() < 1e-3
+    assert {f["name"] for f in ds.manifest["source"]["motion_files"]} == {p.name for p in MOCAP.glob("*.bvh")}

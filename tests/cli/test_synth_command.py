@@ -1,0 +1,39 @@
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from realim.cli import cli
+from realim.validate import validate_path
+
+
+def test_synth_writes_a_valid_dataset_and_never_overwrites(tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    args = ["synth", "--canonical", str(out), "--buildings", "1", "--sequences", "1", "--minutes", "0.2", "--quiet"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert validate_path(out) == []
+    before = (out / "dataset.json").read_bytes()
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code == 2 and "exists already, not overwriting" in again.stderr
+    assert (out / "dataset.json").read_bytes() == before
+
+
+def test_synth_bad_options_exit_2_without_output(tmp_path: Path) -> None:
+    result = CliRunner().invoke(cli, ["synth", "--canonical", str(tmp_path / "x"), "--minutes", "0", "--quiet"])
+    assert result.exit_code == 2 and "outside 0.1..120" in result.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch) -> None:
+    from realim import demo
+    from realim.sim.synth import SynthConfig
+
+    monkeypatch.setattr(demo, "DEMO_CONFIG", SynthConfig(buildings=2, sequences_per_building=1, minutes=0.2))
+    first = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
+    assert first.exit_code == 0, first.output
+    assert "valid: schemas, checksums and arrays" in first.output and "2 sequences, 2 buildings" in first.output
+    second = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
+    assert second.exit_code == 0 and "reusing the simulated dataset" in second.output
+    (tmp_path / "sim-im" / "ha_f1_seq1" / "human.npz").write_bytes(b"")
+    third = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
+    assert third.exit_code == 2 and "exists but is not a valid dataset" in third.stderr
