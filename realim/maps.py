@@ -4,7 +4,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
+from typing import Final, cast
 
 import numpy as np
 import yaml
@@ -247,8 +247,7 @@ def read_map(yaml_path: Path) -> OccupancyGrid:
     data = np.full(pixels.shape, UNKNOWN, dtype=np.int8)
     data[p > occ_t] = OCCUPIED
     data[p < free_t] = FREE
-    origin = meta["origin"]
-    assert isinstance(origin, list)  # checked by read_map_yaml
+    origin = cast("list[float]", meta["origin"])  # checked by read_map_yaml
     return OccupancyGrid(
         data=np.ascontiguousarray(np.flipud(data)),
         resolution_m=float(meta["resolution"]),  # type: ignore[arg-type]

@@ -7,7 +7,7 @@ around and passes the person before they reach the turning point (docs/sim/walke
 """
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
@@ -18,6 +18,7 @@ from realim.errors import SimError
 from realim.geometry import invert, planar_pose, rot_z, se3, transform_points, wrap_angle
 from realim.maps import OCCUPIED_THRESH, OccupancyGrid
 from realim.sequence import PoseSource, RobotTrack
+from realim.sim.params import check_finite_nonnegative, check_positive
 from realim.sim.planner import PlanningGraph, build_planning_graph, node_path
 from realim.sim.walker import STEP_M, Walk, smooth_noise
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat
@@ -85,7 +86,7 @@ class CameraMount:
         pose = (*self.xyz_base_m, self.yaw_rad, self.tilt_up_rad, self.roll_rad)
         if not (self.depth_max_m > 0 and all(math.isfinite(v) for v in pose)):
             msg = f"camera mount: pose {pose} must be finite and depth_max_m {self.depth_max_m!r} positive"
-            raise ValueError(msg)
+            raise SimError(msg)
 
     @property
     def T_base_optical(self) -> NDArrayF64:
@@ -172,16 +173,21 @@ class RobotParams:
     uturn_window_m: float = 0.75
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and not (math.isfinite(value) and value >= 0):
-                msg = f"RobotParams.{f.name} = {value!r}: must be finite and >= 0"
-                raise ValueError(msg)
-        for name in ("lead_m", "v_max_mps", "w_max_rad_s", "accel_max_mps2", "ang_accel_max_rad_s2",
-                     "response_time_s", "radius_m", "lead_jitter_time_s", "uturn_window_m"):  # fmt: skip
-            if getattr(self, name) <= 0:
-                msg = f"RobotParams.{name} must be > 0, got {getattr(self, name)!r}"
-                raise ValueError(msg)
+        check_finite_nonnegative(self)
+        check_positive(
+            self,
+            (
+                "lead_m",
+                "v_max_mps",
+                "w_max_rad_s",
+                "accel_max_mps2",
+                "ang_accel_max_rad_s2",
+                "response_time_s",
+                "radius_m",
+                "lead_jitter_time_s",
+                "uturn_window_m",
+            ),
+        )
 
 
 def simulate_robot(

@@ -24,6 +24,7 @@ from scipy import signal
 from realim.errors import SimError
 from realim.geometry import wrap_angle
 from realim.maps import OccupancyGrid
+from realim.sim.params import check_finite_nonnegative, check_positive
 from realim.sim.planner import (
     PlanningGraph,
     build_planning_graph,
@@ -154,41 +155,41 @@ class WalkerParams:
     min_leg_m: float = 4.0
 
     def __post_init__(self) -> None:
+        check_finite_nonnegative(self)
         for f in fields(self):
             value = getattr(self, f.name)
-            values = value if isinstance(value, tuple) else (value,)
-            if not all(math.isfinite(v) and v >= 0 for v in values):
-                msg = f"WalkerParams.{f.name} = {value!r}: must be finite and >= 0"
-                raise ValueError(msg)
-            if isinstance(value, tuple) and not (len(value) == 2 and value[0] <= value[1]):
-                msg = f"WalkerParams.{f.name} = {value!r}: must be a (low, high) pair with low <= high"
-                raise ValueError(msg)
             if f.name.endswith("_prob") and value > 1:
                 msg = f"WalkerParams.{f.name} = {value!r}: a probability must lie in [0, 1]"
-                raise ValueError(msg)
+                raise SimError(msg)
         if self.crab_prob + self.varying_prob > 1:
             msg = f"WalkerParams: crab_prob + varying_prob = {self.crab_prob + self.varying_prob} exceeds 1"
-            raise ValueError(msg)
-        positive = ("accel_mps2", "lateral_accel_mps2", "yaw_rate_rad_s", "head_sway_time_s", "plan_cell_m",
-                    "clearance_min_m")  # fmt: skip
-        for name in positive:
-            if getattr(self, name) <= 0:
-                msg = f"WalkerParams.{name} must be > 0, got {getattr(self, name)!r}"
-                raise ValueError(msg)
-        for name in ("speed_normal_mps", "speed_varying_mps", "speed_crab_mps", "style_segment_s",
-                     "speed_redraw_s", "glance_s"):  # fmt: skip
-            if getattr(self, name)[0] <= 0:
-                msg = f"WalkerParams.{name} = {getattr(self, name)!r}: the low end must be > 0"
-                raise ValueError(msg)
+            raise SimError(msg)
+        check_positive(
+            self,
+            (
+                "accel_mps2",
+                "lateral_accel_mps2",
+                "yaw_rate_rad_s",
+                "head_sway_time_s",
+                "plan_cell_m",
+                "clearance_min_m",
+                "speed_normal_mps",
+                "speed_varying_mps",
+                "speed_crab_mps",
+                "style_segment_s",
+                "speed_redraw_s",
+                "glance_s",
+            ),
+        )
         if self.root_clearance_m > self.clearance_min_m:
             msg = (f"WalkerParams.root_clearance_m = {self.root_clearance_m} exceeds clearance_min_m = "
                    f"{self.clearance_min_m}: the planner cannot guarantee it")  # fmt: skip
-            raise ValueError(msg)
+            raise SimError(msg)
         ramp_s = self.crab_offset_rad[1] / (_CRAB_RAMP_SHARE * self.yaw_rate_rad_s)
         if self.style_segment_s[0] < 2.0 * ramp_s:
             msg = (f"WalkerParams.style_segment_s starts at {self.style_segment_s[0]} s, shorter than two crab "
                    f"turns ({2.0 * ramp_s:.2f} s); lengthen it or raise yaw_rate_rad_s")  # fmt: skip
-            raise ValueError(msg)
+            raise SimError(msg)
 
 
 @dataclass(frozen=True)

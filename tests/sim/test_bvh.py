@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_data import MOCAP as CAPTURE
 
 from realim.errors import FormatError, SimError
 from realim.sim.actor import FACE_TEMPLATE, MEAN_PROPORTIONS, mean_body, sample_actor
@@ -23,7 +24,6 @@ from realim.sim.walker import Walk
 from realim.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
 
 RATE = 30.0
-CAPTURE = Path("/work/shared/data/mocap-walk-bandai")
 needs_capture = pytest.mark.skipif(not CAPTURE.is_dir(), reason="needs the Bandai Namco capture")
 
 LEG = """HIERARCHY

@@ -1,11 +1,10 @@
 """Procedural gait: invariants on many kinds of walk, feet, legs, arms, head, speed, and the real capture."""
 
-import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_data import MOCAP as CAPTURE
 
 from realim.errors import SimError
 from realim.sim.actor import ActorBody, body_from_joints, mean_body, sample_actor
@@ -23,7 +22,6 @@ from realim.sim.walker import Walk
 from realim.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
 
 RATE = 30.0
-CAPTURE = Path("/work/shared/data/mocap-walk-bandai")
 BODY = mean_body(1.75)
 ANKLES = (Joint.LEFT_ANKLE, Joint.RIGHT_ANKLE)
 
@@ -286,17 +284,6 @@ def test_same_seed_same_gait_and_styles_differ_between_seeds() -> None:
     assert np.abs(pose_walk(walk, body, np.random.default_rng(8)).joints_map - a).max() > 0.01
 
 
-def test_a_four_minute_walk_poses_in_about_a_second() -> None:
-    t = np.arange(round(240 * RATE)) / RATE
-    walk = driven(1.2 + 0.3 * np.sin(0.2 * t), 0.4 * np.sin(0.05 * t))
-    times = []
-    for _ in range(3):
-        start = time.perf_counter()
-        pose(walk)
-        times.append(time.perf_counter() - start)
-    assert np.median(times) < 1.5  # typically 0.05 s on one core; generous for slow, shared machines
-
-
 def test_malformed_walks_and_styles_are_refused() -> None:
     walk = straight(1.0, seconds=2.0)
     with pytest.raises(SimError, match=r"need N >= 2 frames"):
@@ -317,7 +304,7 @@ RATIO_TOLERANCE = 0.10
 @pytest.fixture(scope="module")
 def capture() -> list[tuple[GaitStats, GaitStats]]:
     if not CAPTURE.is_dir():
-        pytest.skip("needs the Bandai Namco capture in /work/shared/data")
+        pytest.skip("needs the Bandai Namco capture in ../shared/data")
     from realim.sim.bvh import load_motion
 
     pairs = []

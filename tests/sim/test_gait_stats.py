@@ -1,9 +1,8 @@
 """Gait statistics: against an analytic walker whose every statistic is known, crab walking, errors."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from shared_data import MOCAP as CAPTURE
 
 from realim.errors import SimError
 from realim.sim.actor import EYE_HEIGHT_PER_STATURE
@@ -11,7 +10,6 @@ from realim.sim.gait_stats import gait_statistics, steady_walking, step_events, 
 from realim.skeleton import ROOT, Joint
 
 RATE = 30.0
-CAPTURE = Path("/work/shared/data/mocap-walk-bandai")
 THIGH, SHIN, UPPER_ARM, FOREARM, HIPS, SHOULDERS = 0.42, 0.44, 0.30, 0.27, 0.24, 0.36
 
 
@@ -127,7 +125,7 @@ def test_malformed_tracks_are_refused() -> None:
         steady_walking(pendulum_walker(speed_profile=np.zeros(300)), RATE)
 
 
-@pytest.mark.skipif(not CAPTURE.is_dir(), reason="needs the Bandai Namco capture in /work/shared/data")
+@pytest.mark.skipif(not CAPTURE.is_dir(), reason="needs the Bandai Namco capture in ../shared/data")
 def test_real_capture_statistics_are_those_of_normal_walking() -> None:
     from realim.sim.bvh import load_motion
 

@@ -192,5 +192,5 @@ def test_bad_requests_are_refused(floor: OccupancyGrid, walk: Walk, robot: Robot
         simulate_robot(short, floor, np.random.default_rng(0))
     with pytest.raises(SimError, match="one row per robot pose"):
         fraction_in_view(robot, np.zeros((3, 2, 3)))
-    with pytest.raises(ValueError, match="must be > 0"):
+    with pytest.raises(SimError, match="must be > 0"):
         RobotParams(w_max_rad_s=0.0)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_data import MOCAP
 
 from realim.dataset import open_dataset
 from realim.errors import OutputExistsError, SimError
@@ -115,9 +116,6 @@ def test_config_errors_and_no_overwrite(sim_dataset: Path, sim_config: SynthConf
     assert not (tmp_path / "x").exists()
     with pytest.raises(OutputExistsError):
         synth_canonical(sim_dataset, sim_config, progress=False)
-
-
-MOCAP = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap-walk-bandai"
 
 
 @pytest.mark.skipif(not MOCAP.is_dir(), reason="real motion capture (../shared/data) not present")

@@ -170,7 +170,7 @@ def test_bad_requests_are_refused(floor: OccupancyGrid) -> None:
         simulate_walk(floor, 10.0, rng, goals_xy_m=np.array([[6.0, 9.0], [10.0, 3.0]]))
     with pytest.raises(SimError, match=r"\(G, 2\) array with G >= 2"):
         simulate_walk(floor, 10.0, rng, goals_xy_m=np.array([[6.0, 9.0]]))
-    with pytest.raises(ValueError, match=r"pause_prob = 1\.5: a probability"):
+    with pytest.raises(SimError, match=r"pause_prob = 1\.5: a probability"):
         WalkerParams(pause_prob=1.5)
-    with pytest.raises(ValueError, match="low <= high"):
+    with pytest.raises(SimError, match="low <= high"):
         WalkerParams(speed_normal_mps=(1.5, 1.0))
