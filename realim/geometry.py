@@ -1,7 +1,6 @@
 """Rigid transforms as 4x4 homogeneous matrices. `T_a_b` maps points from frame b into frame a."""
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from realim.typing import NDArrayF64, NDArrayFloat
 
@@ -98,6 +97,8 @@ def interpolate_poses(t_query: NDArrayFloat, t: NDArrayFloat, T: NDArrayFloat) -
     Returns:
         (Q, 4, 4) interpolated transforms.
     """
+    from scipy.spatial.transform import Rotation, Slerp  # imported on use: most callers never interpolate
+
     slerp = Slerp(t, Rotation.from_matrix(T[:, :3, :3]))
     R = slerp(np.clip(t_query, t[0], t[-1])).as_matrix()
     trans = np.stack(

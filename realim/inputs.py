@@ -14,7 +14,7 @@ import numpy as np
 from realim import __version__
 from realim.dataset import DatasetReader
 from realim.io import atomic_file, write_npz
-from realim.localmap import local_maps_from_grid, local_maps_from_voxels, partial_map, unknown_map, voxelize
+from realim.localmap import local_maps_from_cloud, local_maps_from_grid, obstacle_points, partial_map, unknown_map
 from realim.protocol import Protocol
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt, NDArrayStr
 from realim.windows import WindowIndex, actor_frames, split_index, to_actor
@@ -58,7 +58,7 @@ class WindowDataset:
     """The windows of one set of a dataset split, with their inputs, as numpy arrays.
 
     Local maps are computed once for every window when the dataset is opened (each sequence's cloud is
-    voxelised once), so batches are plain indexing.
+    reduced to obstacle points once), so batches are plain indexing.
     """
 
     def __init__(
@@ -87,7 +87,7 @@ class WindowDataset:
             sel = slice(int(self.index.offsets[s]), int(self.index.offsets[s + 1]))
             reader = dataset.sequence(seq_id)
             if spec.source == "cloud":
-                out[sel] = local_maps_from_voxels(voxelize(reader.cloud, spec), spec, self.T_map_actor[sel])
+                out[sel] = local_maps_from_cloud(obstacle_points(reader.cloud, spec), spec, self.T_map_actor[sel])
             else:
                 out[sel] = local_maps_from_grid(reader.grid, spec, self.T_map_actor[sel])
         if variant is MapVariant.PARTIAL:

@@ -99,7 +99,7 @@ def write_npz(path: Path, arrays: Mapping[str, np.ndarray], *, compress: bool = 
                 msg = f"{path}: array '{name}' has dtype object; only plain dtypes are written"
                 raise ValueError(msg)
             buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.ascontiguousarray(array), allow_pickle=False)
+            np.lib.format.write_array(buf, np.require(array, requirements="C"), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
             info.compress_type = method
             info.external_attr = 0o644 << 16
@@ -142,6 +142,16 @@ def dumps_json(obj: Any) -> str:
 def write_json(path: Path, obj: Any) -> None:
     """Write stable JSON text (see `dumps_json`)."""
     path.write_text(dumps_json(obj), encoding="utf-8")
+
+
+def save_json(path: Path, obj: Any) -> None:
+    """Write stable JSON text to a new file atomically.
+
+    Raises:
+        OutputExistsError: `path` exists already.
+    """
+    with atomic_file(path) as tmp:
+        write_json(tmp, obj)
 
 
 def read_json(path: Path) -> Any:

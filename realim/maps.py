@@ -8,7 +8,6 @@ from typing import Final, cast
 
 import numpy as np
 import yaml
-from scipy import ndimage
 
 from realim.errors import FormatError
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat, NDArrayI8, NDArrayInt
@@ -109,11 +108,18 @@ class OccupancyGrid:
 
     def occupied_at(self, xy_m: NDArrayFloat) -> NDArrayBool:
         """(...,) True where points (..., 2) in `map`, metres, fall on occupied cells (never off the grid)."""
-        return np.asarray(self.value_at(xy_m) >= OCCUPIED_THRESH * 100)
+        xy = np.asarray(xy_m)
+        h, w = self.shape
+        col = np.floor((xy[..., 0] - self.origin_xy_m[0]) / self.resolution_m).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin_xy_m[1]) / self.resolution_m).astype(np.int64)
+        ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        return self.occupied.ravel()[np.where(ok, row * w + col, 0)] & ok
 
     def clearance_field(self) -> NDArrayF64:
         """(H, W) distance from each cell centre to the nearest cell that is not free, metres (cached)."""
         if "free" not in self._clearance_cache:
+            from scipy import ndimage  # 0.15 s to import; scoring and reading maps do not need it
+
             padded = np.pad(self.free, 1, constant_values=False)  # off the grid counts as blocked
             dist = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
             # The edt counts cell centres; the blocked region starts half a cell before the blocked centre.
@@ -243,10 +249,10 @@ def read_map(yaml_path: Path) -> OccupancyGrid:
     negate = int(meta.get("negate", 0))  # type: ignore[call-overload]
     occ_t = float(meta.get("occupied_thresh", OCCUPIED_THRESH))  # type: ignore[arg-type]
     free_t = float(meta.get("free_thresh", FREE_THRESH))  # type: ignore[arg-type]
-    p = pixels.astype(np.float64) / 255.0 if negate else (255.0 - pixels) / 255.0
-    data = np.full(pixels.shape, UNKNOWN, dtype=np.int8)
-    data[p > occ_t] = OCCUPIED
-    data[p < free_t] = FREE
+    levels = np.arange(256) / 255.0
+    p = levels if negate else 1.0 - levels  # map_server's occupancy probability of each pixel value
+    lut = np.where(p > occ_t, OCCUPIED, np.where(p < free_t, FREE, UNKNOWN)).astype(np.int8)
+    data = lut[pixels]
     origin = cast("list[float]", meta["origin"])  # checked by read_map_yaml
     return OccupancyGrid(
         data=np.ascontiguousarray(np.flipud(data)),

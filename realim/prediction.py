@@ -95,7 +95,7 @@ def write_prediction(path: Path, pred: Prediction) -> None:
         arrays["samples"] = np.asarray(pred.samples, dtype=np.float32)
         arrays["prob"] = np.asarray(pred.prob, dtype=np.float32)
     with atomic_file(path) as tmp:
-        write_npz(tmp, arrays)
+        write_npz(tmp, arrays, compress=False)  # float forecasts barely compress; stored, they load faster
 
 
 def _uncompressed_size(path: Path) -> int:
@@ -193,7 +193,7 @@ def read_prediction(
     )
 
 
-def _match_ids(path: Path, ids: NDArrayStr, expected: NDArrayStr) -> np.ndarray:
+def _match_ids(path: Path, ids: NDArrayStr, expected: NDArrayStr) -> np.ndarray | slice:
     """Row order that puts the file's windows in `expected` order; every expected id exactly once."""
     unique, counts = np.unique(ids, return_counts=True)
     if (counts > 1).any():
@@ -208,6 +208,8 @@ def _match_ids(path: Path, ids: NDArrayStr, expected: NDArrayStr) -> np.ndarray:
     if extra.size:
         msg = f"{path}: {extra.size} window ids are not in the scored set, e.g. '{extra[0]}'"
         raise SubmissionError(msg)
+    if np.array_equal(ids, expected):
+        return slice(None)  # already in order (as realim writes them): no copy
     sorter = np.argsort(ids)
     return sorter[np.searchsorted(ids, expected, sorter=sorter)]
 
@@ -217,6 +219,8 @@ def _checked_joints(path: Path, key: str, a: np.ndarray, shape: tuple[int, ...])
         msg = f"{path}: '{key}' must be {shape} float32 (map frame, metres), got {a.dtype} {a.shape}"
         raise SubmissionError(msg)
     finite = np.isfinite(a)
+    if finite.all():
+        return a
     if np.isinf(a).any():
         msg = f"{path}: '{key}' holds {int(np.isinf(a).sum())} infinite values"
         raise SubmissionError(msg)

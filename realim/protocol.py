@@ -32,7 +32,7 @@ class LocalMapSpec:
         values: "counts" (occupied voxels per column) or "binary".
         z_band_m: (low, high) band around the root height whose points count, metres.
         exclude_below_z_m: map-frame height under which points are floor, metres.
-        voxel_m: voxel edge of the occupancy lattice queried in each column, metres.
+        voxel_m: height of the voxels stacked in each cell's column, metres (their width is the cell's).
         unknown_value: the value of unknown cells.
     """
 
@@ -155,7 +155,7 @@ def protocol_from_json(doc: Any, where: str = "protocol") -> Protocol:
             values=lm.get("values", "counts"),
             z_band_m=(float(band[0]), float(band[1])),
             exclude_below_z_m=float(lm.get("exclude_below_z_m", 0.2)),
-            voxel_m=float(lm.get("voxel_m", 0.1)),
+            voxel_m=float(lm.get("voxel_m", 0.2)),
             unknown_value=float(lm.get("unknown_value", -1)),
         ),
         horizons=tuple(Horizon(s["label"], _frames_of(s, rate, future, where)) for s in doc["horizons"]),

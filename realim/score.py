@@ -127,10 +127,7 @@ def score_prediction(
         "oracle": bool(pred.metadata.get("oracle", False)),
         "dataset": pred.metadata.get("dataset"),
         "interpolated_windows": int(truth.interpolated.sum()),
-        "ci95": {
-            "path_mm": _ci(path_h, labels, bootstrap_rounds),
-            "pose_mm": _ci(pose_h, labels, bootstrap_rounds) if has_pose else None,
-        },
+        "ci95": _ci(path_h, pose_h if has_pose else None, labels, bootstrap_rounds),
         "final_displacement_mm": round(float(np.mean(path_f[:, -1])) * MM, 3) if path_f.size else None,
         "average_displacement_mm": round(float(np.mean(path_f)) * MM, 3) if path_f.size else None,
         "collision_rate": {
@@ -144,12 +141,17 @@ def score_prediction(
     return result
 
 
-def _ci(per_window: NDArrayF64, labels: tuple[str, ...], rounds: int) -> dict[str, list[float] | None]:
-    bounds = bootstrap_ci(per_window, rounds=rounds) * MM
-    return {
-        lab: None if not np.isfinite(b).all() else [round(float(b[0]), 3), round(float(b[1]), 3)]
-        for lab, b in zip(labels, bounds, strict=True)
-    }
+def _ci(path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...], rounds: int) -> dict[str, Any]:
+    """95% bootstrap intervals of path and pose at each horizon, in mm (one set of resamples for both)."""
+    columns = path_h if pose_h is None else np.concatenate([path_h, pose_h], axis=1)
+    bounds = bootstrap_ci(columns, rounds=rounds) * MM
+
+    def as_dict(rows: NDArrayF64) -> dict[str, list[float] | None]:
+        return {lab: [round(float(b[0]), 3), round(float(b[1]), 3)] if np.isfinite(b).all() else None
+                for lab, b in zip(labels, rows, strict=True)}  # fmt: skip
+
+    h = len(labels)
+    return {"path_mm": as_dict(bounds[:h]), "pose_mm": None if pose_h is None else as_dict(bounds[h:])}
 
 
 def _min_k(

@@ -10,7 +10,7 @@ import numpy as np
 
 from realim import __version__
 from realim.dataset import DatasetReader
-from realim.errors import ProtocolError
+from realim.errors import FormatError, ProtocolError
 from realim.geometry import rot_z, se3
 from realim.io import read_npz, write_npz
 from realim.protocol import Protocol
@@ -150,7 +150,7 @@ def load_resampled(reader: SequenceReader, protocol: Protocol, *, cache: bool = 
         try:
             a = read_npz(path)
             return ResampledTrack(t=a["t"], joints_map=a["joints"], valid=a["valid"], interpolated=a["interpolated"])
-        except (KeyError, ValueError, OSError):  # a damaged cache entry is rebuilt, never trusted
+        except (FormatError, KeyError, ValueError):  # a damaged cache entry is rebuilt, never trusted
             path.unlink(missing_ok=True)
     track = resample_track(reader.human, protocol.rate_hz, protocol.max_interpolated_s)
     if cache:

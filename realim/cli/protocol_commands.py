@@ -1,6 +1,5 @@
 """Commands of the benchmark protocol: splits, windows, predict (baselines), score."""
 
-import json
 from pathlib import Path
 
 import click
@@ -73,7 +72,7 @@ def splits_make(
 ) -> None:
     """Write a new split file for a dataset (the dataset itself is never modified)."""
     from realim.dataset import open_dataset
-    from realim.io import atomic_file, write_json
+    from realim.io import save_json
     from realim.splits import authors_realim, by_sequence, cross_building
 
     ds = open_dataset(dataset_path)
@@ -85,8 +84,7 @@ def splits_make(
         split = cross_building(buildings, test_buildings=test_buildings or None, seed=seed, val_fraction=val_fraction)
     else:
         split = authors_realim(ids, seed=seed, val_fraction=val_fraction)
-    with atomic_file(out) as tmp:
-        write_json(tmp, split.to_json())
+    save_json(out, split.to_json())
     click.echo(f"wrote {out}: " + ", ".join(f"{k} {len(v)}" for k, v in split.sets.items()))
 
 
@@ -175,15 +173,14 @@ def score(
         realim score cv.npz --dataset realim-demo/sim-im --split default --json cv-score.json
     """
     from realim.dataset import open_dataset
-    from realim.io import atomic_file
+    from realim.io import save_json
     from realim.protocol import load_protocol
     from realim.score import format_table, score_file
 
     proto = load_protocol(protocol)
     result = score_file(prediction, open_dataset(dataset_path), split, set_name, proto)
     if json_out is not None:
-        with atomic_file(json_out) as tmp:
-            tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+        save_json(json_out, result)
     click.echo(format_table(result))
 
 

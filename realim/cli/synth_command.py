@@ -8,16 +8,25 @@ from realim.cli.options import existing_path, new_path
 
 
 @click.command()
-@click.option("--canonical", "canonical_out", type=new_path, required=True,
-              help="Write a canonical dataset of ground truth here (never overwritten).")
+@click.option(
+    "--canonical",
+    "canonical_out",
+    type=new_path,
+    required=True,
+    help="Write a canonical dataset of ground truth here (never overwritten).",
+)
 @click.option("--buildings", default=5, show_default=True, help="Buildings (the first five are the defaults ha..he).")
 @click.option("--sequences", default=2, show_default=True, help="Sequences per building.")
 @click.option("--minutes", default=4.0, show_default=True, help="Length of each sequence, minutes.")
 @click.option("--actors", default=4, show_default=True, help="Actors in the pool; sequences cycle through them.")
 @click.option("--seed", default=0, show_default=True, help="Master seed; the same seed gives the same bytes.")
 @click.option("--rate", "rate_hz", default=30.0, show_default=True, help="Rate of the truth tracks, Hz.")
-@click.option("--motion", "motion_dir", type=existing_path,
-              help="Folder of BVH motion capture to retarget instead of the procedural gait.")
+@click.option(
+    "--motion",
+    "motion_dir",
+    type=existing_path,
+    help="Folder of BVH motion capture to retarget instead of the procedural gait.",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def synth(canonical_out: Path, buildings: int, sequences: int, minutes: float, actors: int, seed: int,
           rate_hz: float, motion_dir: Path | None, quiet: bool) -> None:  # fmt: skip
@@ -39,8 +48,13 @@ def synth(canonical_out: Path, buildings: int, sequences: int, minutes: float, a
 
 
 @click.command()
-@click.option("--out", type=click.Path(path_type=Path), default=Path("realim-demo"), show_default=True,
-              help="Folder for everything the demo writes; what an earlier run left there is reused.")
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=Path("realim-demo"),
+    show_default=True,
+    help="Folder for everything the demo writes; what an earlier run left there is reused.",
+)
 def demo(out: Path) -> None:
     """The main job end to end on the embedded default: simulate, validate and summarise a 5-building dataset.
 

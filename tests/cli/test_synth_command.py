@@ -32,6 +32,7 @@ def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch) -> None:
     first = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
     assert first.exit_code == 0, first.output
     assert "valid: schemas, checksums and arrays" in first.output and "2 sequences, 2 buildings" in first.output
+    assert first.output.count("path (mm)") == 2 and (tmp_path / "kalman-score.json").is_file()
     second = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
     assert second.exit_code == 0 and "reusing the simulated dataset" in second.output
     (tmp_path / "sim-im" / "ha_f1_seq1" / "human.npz").write_bytes(b"")

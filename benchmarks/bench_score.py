@@ -1,0 +1,69 @@
+"""`realim score` on 10,000 windows (budget: under 1 s end to end) and the window index of a 4-minute sequence
+(budget: under 1 s), medians.
+
+Run: .venv/bin/python -m benchmarks.bench_score [--repeats 5]
+
+Simulates 9 sequences of 4 minutes (5 buildings) into a temporary folder, writes a split whose test set holds
+enough of them for 10,000 windows, predicts constant velocity, then times the whole `realim score` command
+(Python start-up, validation of the file, ground truth, every metric, the bootstrap, the table). The window
+index is timed without the cache (resampling from human.npz) and with it.
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from benchmarks.common import median_time, pin_one_core
+from realim.dataset import Split, open_dataset
+from realim.models.baselines import predict_baseline
+from realim.prediction import write_prediction
+from realim.protocol import load_protocol
+from realim.sequence import SequenceReader
+from realim.sim.synth import SynthConfig, synth_canonical
+from realim.windows import build_index
+
+TARGET_WINDOWS = 10_000
+
+
+def main() -> None:
+    """Print the median times."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    core = pin_one_core()
+    protocol = load_protocol("realim-v1")
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        dataset = synth_canonical(root / "sim", SynthConfig(buildings=5, sequences_per_building=2, minutes=4.0),
+                                  progress=False)  # fmt: skip
+        ds = open_dataset(dataset)
+        readers = list(ds.sequences())
+        test, count = [], 0
+        for reader in readers:
+            test.append(reader.id)
+            count += len(build_index([reader], protocol))
+            if count >= TARGET_WINDOWS:
+                break
+        split_file = root / "bench-split.json"
+        split_file.write_text(json.dumps(Split("bench", {"test": tuple(test)}).to_json()))
+        pred = predict_baseline("cv", ds, str(split_file), "test", protocol)
+        write_prediction(root / "cv.npz", pred)
+        n = pred.window_ids.size
+        command = [sys.executable, "-m", "realim", "score", str(root / "cv.npz"), "--dataset", str(dataset),
+                   "--split", str(split_file)]  # fmt: skip
+        score_s, _ = median_time(lambda: subprocess.run(command, check=True, capture_output=True), args.repeats)
+        first = readers[0].path
+        # fresh readers each time, so human.npz is read from disk, not from the reader's memory
+        cold_s, index = median_time(lambda: build_index([SequenceReader(first)], protocol, cache=False), args.repeats)
+        warm_s, _ = median_time(lambda: build_index([SequenceReader(first)], protocol, cache=True), args.repeats)
+    print(f"one core (cpu {core}), median of {args.repeats}:")
+    print(f"  realim score, {n} windows, whole command       {score_s:6.3f} s   (budget 1 s)")
+    print(f"  window index, one 4-min sequence ({len(index)} windows): {cold_s:6.3f} s uncached, "
+          f"{warm_s:6.3f} s cached   (budget 1 s)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
