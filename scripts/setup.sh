@@ -5,7 +5,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # libusb-1.0-0: open3d's shared library links it and fails to import without it.
-apt_packages=(libusb-1.0-0)
+# chromium: the headless browser the viewer's tests take screenshots with.
+# python3-rosbag (+ message packages, numpy): the genuine ROS1 library, for Debian's own python3 only; a test
+#   proves the simulated bags open in it.
+apt_packages=(libusb-1.0-0 chromium python3-rosbag python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs
+    python3-numpy)
 missing=()
 for pkg in "${apt_packages[@]}"; do
     dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
@@ -26,5 +30,5 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade "pip>=24"
 echo "setup: installing realim and its dependencies into .venv"
-.venv/bin/python -m pip install -q -c constraints.txt -e '.[dev]'
+.venv/bin/python -m pip install -q -c constraints.txt -e '.[dev,models]'
 echo "setup: done ($(.venv/bin/realim --version))"

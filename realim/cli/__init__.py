@@ -4,6 +4,8 @@ Each subcommand lives in a module of its own here and registers itself on `cli`.
 line on stderr and exit status 2; click's own usage errors also exit 2.
 """
 
+import importlib
+import pkgutil
 import sys
 from typing import Any
 
@@ -42,11 +44,14 @@ def cli() -> None:
 
 
 def _register() -> None:
-    # Command modules import their heavy libraries inside the command bodies, so start-up stays fast.
-    from realim.cli import data_commands, protocol_commands, synth_command
+    """Add the COMMANDS of every module in this package (data_commands, synth_command, ...) to `cli`.
 
-    for command in (*data_commands.COMMANDS, *synth_command.COMMANDS, *protocol_commands.COMMANDS):
-        cli.add_command(command)
+    Command modules import their heavy libraries inside the command bodies, so start-up stays fast.
+    """
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        for command in getattr(module, "COMMANDS", ()):
+            cli.add_command(command)
 
 
 _register()
