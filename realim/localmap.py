@@ -41,7 +41,7 @@ def obstacle_points(cloud: PointCloud, spec: LocalMapSpec) -> ObstaclePoints:
     from scipy.spatial import cKDTree  # imported on use: only training inputs need local maps
 
     keys = np.unique(np.floor(points / REDUCE_M).astype(np.int64), axis=0)
-    centres = (keys + 0.5) * REDUCE_M
+    centres = ((keys + 0.5) * REDUCE_M).astype(np.float64)
     return ObstaclePoints(points_map=centres, tree=cKDTree(centres[:, :2]) if len(centres) else None)
 
 

@@ -230,9 +230,9 @@ def write_cloud(path: Path, cloud: PointCloud) -> None:
     import open3d as o3d  # slow import, kept off the CLI's start-up path
 
     pcd = o3d.t.geometry.PointCloud()
-    pcd.point.positions = o3d.core.Tensor(np.ascontiguousarray(cloud.points_map, dtype=np.float32))
-    pcd.point.colors = o3d.core.Tensor(np.ascontiguousarray(cloud.colors, dtype=np.uint8))
-    if not o3d.t.io.write_point_cloud(str(path), pcd, write_ascii=False):
+    pcd.point.positions = o3d.core.Tensor.from_numpy(np.ascontiguousarray(cloud.points_map, dtype=np.float32))
+    pcd.point.colors = o3d.core.Tensor.from_numpy(np.ascontiguousarray(cloud.colors, dtype=np.uint8))
+    if not o3d.t.io.write_point_cloud(path, pcd, write_ascii=False):
         msg = f"{path}: open3d could not write the point cloud"
         raise FormatError(msg)
 
@@ -252,7 +252,7 @@ def read_cloud(path: Path) -> PointCloud:
     if head != b"ply":
         msg = f"{path}: not a PLY file (magic {head!r})"
         raise FormatError(msg)
-    pcd = o3d.t.io.read_point_cloud(str(path))
+    pcd = o3d.t.io.read_point_cloud(path)
     if "positions" not in pcd.point:
         msg = f"{path}: PLY has no readable vertex x, y, z"
         raise FormatError(msg)

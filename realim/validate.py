@@ -101,9 +101,11 @@ def _human_problems(path: Path, a: dict[str, np.ndarray], manifest: dict[str, An
         )
     if not np.isfinite(conf).all() or (conf < 0).any() or (conf > 1).any():
         yield Problem(path, "conf", "confidences must be finite and in [0, 1]")
-    elif (bad := np.argwhere(missing & (conf != 0))).size:
-        f, j = bad[0]
-        yield Problem(path, "conf", f"{len(bad)} missing (NaN) joints have confidence != 0, first frame {f} joint {j}")
+    elif (bad_fj := np.argwhere(missing & (conf != 0))).size:
+        f, j = bad_fj[0]
+        yield Problem(
+            path, "conf", f"{len(bad_fj)} missing (NaN) joints have confidence != 0, first frame {f} joint {j}"
+        )
     present = manifest.get("joints_present")
     if isinstance(present, list) and all(isinstance(j, int) and 0 <= j < NUM_JOINTS for j in present):
         absent = np.setdiff1d(np.arange(NUM_JOINTS), present)

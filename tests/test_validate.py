@@ -128,7 +128,56 @@ def pgm_levels(raw: bytes) -> bytes:
     return raw[:-10] + bytes([128]) * 10
 
 
+def human_t_nan(a: dict) -> None:
+    a["t"][3] = np.nan
+
+
+def other_image(seq: Path) -> None:
+    (seq / "other.pgm").write_bytes((seq / "map.pgm").read_bytes())
+    edit_file("map.yaml", lambda b: b.replace(b"image: map.pgm", b"image: other.pgm"))(seq)
+
+
+def cloud_nan(seq: Path) -> None:
+    from realim.sequence import PointCloud, read_cloud, write_cloud
+
+    cloud = read_cloud(seq / "cloud.ply")
+    points = cloud.points_map.copy()
+    points[0, 0] = np.nan
+    (seq / "cloud.ply").unlink()
+    write_cloud(seq / "cloud.ply", PointCloud(points, cloud.colors))
+    refresh_checksum(seq, "cloud.ply")
+
+
 SEQUENCE_CASES: list[tuple[str, Breaker, str]] = [
+    ("human t not finite", edit_npz("human.npz", human_t_nan), "1 stamps are not finite"),
+    (
+        "human t too short",
+        edit_npz(
+            "human.npz",
+            lambda a: a.update(
+                t=a["t"][:1], joints=a["joints"][:1], conf=a["conf"][:1], interpolated=a["interpolated"][:1]
+            ),
+        ),
+        "needs at least 2 stamps, has 1",
+    ),
+    ("human conf shape", edit_npz("human.npz", lambda a: a.__setitem__("conf", a["conf"][:, :17])), "conf: must be"),
+    (
+        "human interpolated dtype",
+        edit_npz("human.npz", lambda a: a.__setitem__("interpolated", a["interpolated"].astype(np.uint8))),
+        "interpolated: must be",
+    ),
+    (
+        "robot T shape",
+        edit_npz("robot.npz", lambda a: a.__setitem__("T_map_base", a["T_map_base"][:, :3])),
+        "T_map_base: must be",
+    ),
+    (
+        "robot source dtype",
+        edit_npz("robot.npz", lambda a: a.__setitem__("source", a["source"].astype(np.int64))),
+        "source: must be",
+    ),
+    ("map other image", other_image, "image: names 'other.pgm', the sequence's image is 'map.pgm'"),
+    ("cloud not finite", cloud_nan, "1 points are not finite"),
     ("manifest missing", lambda s: (s / "sequence.json").unlink(), "sequence.json: file: file is missing"),
     ("manifest not json", lambda s: (s / "sequence.json").write_text("{"), "not valid JSON"),
     ("manifest field missing", edit_manifest(drop_key("actor")), "'actor' is a required property"),
@@ -234,7 +283,19 @@ def sequence_manifest_changed(ds: Path) -> None:
     edit_json(seq / "sequence.json", lambda d: d.__setitem__("description", "edited"))
 
 
+def dataset_id(ds: Path) -> None:
+    edit_json(ds / "dataset.json", lambda d: d["sequences"][1].__setitem__("id", "zz_f1_seq1"))
+
+
+def split_name(ds: Path) -> None:
+    path = ds / "splits" / "default.json"
+    edit_json(path, lambda d: d.__setitem__("name", "other"))
+    edit_json(ds / "dataset.json", lambda d: d["splits"]["default"].__setitem__("sha256", sha256_file(path)))
+
+
 DATASET_CASES: list[tuple[str, Callable[[Path], None], str]] = [
+    ("sequence id disagrees", dataset_id, "sequences[1].id: 'zz_f1_seq1' but the sequence says"),
+    ("split name disagrees", split_name, "name: is 'other', dataset.json lists it as 'default'"),
     ("dataset.json missing", lambda d: (d / "dataset.json").write_text("[]"), "is not of type 'object'"),
     (
         "sequence folder missing",

@@ -88,7 +88,7 @@ def building_specs(count: int, seed: int) -> list[BuildingSpec]:
 
 def sequence_plans(config: SynthConfig, specs: list[BuildingSpec]) -> list[SequencePlan]:
     """Real-IM-like names `<building>_f<floor>_seq<n>` with floors cycling 1..4, actors round robin."""
-    plans = []
+    plans: list[SequencePlan] = []
     for b, spec in enumerate(specs):
         for n in range(config.sequences_per_building):
             k = len(plans)
