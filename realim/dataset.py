@@ -9,7 +9,7 @@ from typing import Any, Final
 from realim import __version__
 from realim.errors import FormatError
 from realim.io import atomic_dir, read_json, sha256_file, write_json
-from realim.schema import schema_errors
+from realim.schema import first_schema_error
 from realim.sequence import MANIFEST, Sequence, SequenceReader, write_sequence_files
 
 DATASET_FORMAT: Final = "realim-dataset"
@@ -208,9 +208,8 @@ class DatasetReader:
             msg = f"{self.path}: no split '{name_or_file}' (has {', '.join(splits) or 'none'}; or pass a split file)"
             raise FormatError(msg)
         doc = read_json(path)
-        errors = schema_errors(doc, "split")
-        if errors:
-            msg = f"{path}: {errors[0][0]}: {errors[0][1]}"
+        if error := first_schema_error(doc, "split"):
+            msg = f"{path}: {error}"
             raise FormatError(msg)
         try:
             split = Split.from_json(doc)

@@ -39,6 +39,13 @@ def refuse_existing(path: Path) -> None:
         raise OutputExistsError(msg)
 
 
+def _aside(out: Path) -> Path:
+    """A hidden temporary sibling for `out`, after checking `out` is free and its folder exists."""
+    refuse_existing(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
+
+
 @contextlib.contextmanager
 def atomic_dir(out: Path) -> Iterator[Path]:
     """Build a directory aside and rename it into place only if the block succeeds.
@@ -50,9 +57,7 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         OutputExistsError: `out` exists already.
     """
     out = Path(out)
-    refuse_existing(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
+    tmp = _aside(out)
     tmp.mkdir()
     try:
         yield tmp
@@ -71,9 +76,7 @@ def atomic_file(out: Path) -> Iterator[Path]:
         OutputExistsError: `out` exists already.
     """
     out = Path(out)
-    refuse_existing(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
+    tmp = _aside(out)
     try:
         yield tmp
         refuse_existing(out)

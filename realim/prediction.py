@@ -18,7 +18,7 @@ from realim import __version__
 from realim.errors import FormatError, SubmissionError
 from realim.io import atomic_file, read_npz, write_npz
 from realim.protocol import Protocol
-from realim.schema import schema_errors
+from realim.schema import first_schema_error
 from realim.skeleton import NUM_JOINTS, ROOT
 from realim.typing import NDArrayF32, NDArrayStr
 
@@ -116,10 +116,8 @@ def _metadata(path: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
     except json.JSONDecodeError as err:
         msg = f"{path}: 'metadata' is not valid JSON ({err.msg} at character {err.pos})"
         raise SubmissionError(msg) from err
-    errors = schema_errors(meta, "prediction")
-    if errors:
-        fld, message = errors[0]
-        msg = f"{path}: metadata.{fld}: {message}"
+    if error := first_schema_error(meta, "prediction"):
+        msg = f"{path}: metadata.{error}"
         raise SubmissionError(msg)
     return dict(meta)
 

@@ -10,7 +10,7 @@ from typing import Any
 
 from realim.errors import FormatError, ProtocolError
 from realim.io import read_json
-from realim.schema import schema_errors
+from realim.schema import first_schema_error
 
 
 @dataclass(frozen=True)
@@ -119,11 +119,8 @@ def protocol_from_json(doc: Any, where: str = "protocol") -> Protocol:
     Raises:
         ProtocolError: the document breaks the schema or names frames outside the window.
     """
-    errors = schema_errors(doc, "protocol")
-    if errors:
-        field, message = errors[0]
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        msg = f"{where}: {field}: {message}{more}"
+    if error := first_schema_error(doc, "protocol"):
+        msg = f"{where}: {error}"
         raise ProtocolError(msg)
     rate, future, history = float(doc["rate_hz"]), int(doc["future"]), int(doc["history"])
     h = doc["actor_frame"]["heading"]

@@ -36,3 +36,13 @@ def schema_errors(document: Any, name: str) -> list[tuple[str, str]]:
         field = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err.absolute_path).lstrip(".")
         out.append((field or "(top level)", err.message))
     return sorted(out)
+
+
+def first_schema_error(document: Any, name: str) -> str | None:
+    """The first violation as one line, "field: message (and N more)", or None when the document conforms."""
+    errors = schema_errors(document, name)
+    if not errors:
+        return None
+    field, message = errors[0]
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return f"{field}: {message}{more}"

@@ -41,6 +41,15 @@ def _schema_problems(path: Path, document: Any, schema: str) -> Problems:
         yield Problem(path, field, message)
 
 
+def _manifest(path: Path, schema: str) -> tuple[Any, list[Problem]]:
+    """A manifest's parsed content (None if unreadable) and its schema problems."""
+    try:
+        manifest = read_json(path)
+    except FormatError as err:
+        return None, [Problem(path, "file", str(err).removeprefix(f"{path}: "))]
+    return manifest, list(_schema_problems(path, manifest, schema))
+
+
 def _checksum_problems(folder: Path, files: dict[str, dict[str, Any]]) -> Problems:
     for name, entry in files.items():
         path = folder / name
@@ -225,12 +234,7 @@ def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
         checksums: verify each file's sha256 against the manifest.
     """
     folder = Path(path)
-    manifest_path = folder / sq.MANIFEST
-    try:
-        manifest = read_json(manifest_path)
-    except FormatError as err:
-        return [Problem(manifest_path, "file", str(err).removeprefix(f"{manifest_path}: "))]
-    problems = list(_schema_problems(manifest_path, manifest, "sequence"))
+    manifest, problems = _manifest(folder / sq.MANIFEST, "sequence")
     if not isinstance(manifest, dict):
         return problems
     if checksums and isinstance(manifest.get("files"), dict):
@@ -280,11 +284,7 @@ def validate_dataset(path: Path, *, checksums: bool = True) -> list[Problem]:
     """Every problem with a dataset folder and each of its sequences and splits, or an empty list."""
     folder = Path(path)
     manifest_path = folder / ds.DATASET_FILE
-    try:
-        manifest = read_json(manifest_path)
-    except FormatError as err:
-        return [Problem(manifest_path, "file", str(err).removeprefix(f"{manifest_path}: "))]
-    problems = list(_schema_problems(manifest_path, manifest, "dataset"))
+    manifest, problems = _manifest(manifest_path, "dataset")
     if problems:
         return problems
     ids: set[str] = set()
