@@ -56,3 +56,23 @@ class PinholeCamera:
         u, v = uv[..., 0], uv[..., 1]
         visible = (z > 1e-6) & (u >= -0.5) & (u < self.width - 0.5) & (v >= -0.5) & (v < self.height - 0.5)
         return uv, np.asarray(visible & np.isfinite(u) & np.isfinite(v))
+
+    def unproject(self, uv: NDArrayFloat) -> NDArrayF64:
+        """Viewing rays of pixels: the inverse of `project` up to depth (distortion removed iteratively).
+
+        Args:
+            uv: (..., 2) pixel coordinates.
+
+        Returns:
+            (..., 3) optical-frame directions (x, y, 1): a point at z-depth z on pixel uv is z times its ray.
+        """
+        import cv2  # only callers that unproject pay for OpenCV
+
+        uv = np.asarray(uv, dtype=np.float64)
+        pts = uv.reshape(-1, 1, 2)
+        if any(self.distortion):
+            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
+            xy = cv2.undistortPoints(pts, self.K, np.array(self.distortion), criteria=criteria).reshape(-1, 2)
+        else:
+            xy = (pts.reshape(-1, 2) - [self.cx, self.cy]) / [self.fx, self.fy]
+        return np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1).reshape(*uv.shape[:-1], 3)

@@ -27,3 +27,11 @@ class SimError(RealimError):
 
 class OutputExistsError(RealimError):
     """An output path exists already; realim never overwrites."""
+
+
+class ModelError(RealimError):
+    """A model configuration or checkpoint is invalid, or does not fit the data it is used on."""
+
+
+class ViewerError(RealimError):
+    """The viewer was asked for something it cannot show or export."""

@@ -87,7 +87,9 @@ def _breakdown(truth: Truth, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labe
         by_seq[seq_id] = _group(sel, path_h, pose_h, labels)
     return {
         "per_sequence": by_seq,
-        "per_building": {b: _group(np.array(sel), path_h, pose_h, labels) for b, sel in sorted(by_building.items())},
+        "per_building": {
+            b: _group(np.array(sel, dtype=np.int64), path_h, pose_h, labels) for b, sel in sorted(by_building.items())
+        },
     }
 
 

@@ -237,21 +237,56 @@ def write_cloud(path: Path, cloud: PointCloud) -> None:
         raise FormatError(msg)
 
 
+# The layout write_cloud produces: one vertex element of float x, y, z and uchar red, green, blue.
+_CANONICAL_PLY_PROPERTIES: Final = tuple(f"property float {c}" for c in "xyz") + tuple(
+    f"property uchar {c}" for c in ("red", "green", "blue")
+)
+_CANONICAL_PLY_VERTEX: Final = np.dtype([("xyz", "<f4", (3,)), ("rgb", "u1", (3,))])
+
+
+def _read_canonical_ply(raw: bytes) -> PointCloud | None:
+    """The cloud of a PLY in the canonical binary layout, read with numpy; None for any other layout.
+
+    open3d takes most of a second to import; viewers and scorers read clouds on their start-up path.
+    """
+    end = raw.find(b"end_header\n")
+    if end < 0:
+        return None
+    lines = [line.strip() for line in raw[:end].decode("ascii", "replace").splitlines()]
+    elements = [line.split() for line in lines if line.startswith("element")]
+    properties = tuple(line for line in lines if line.startswith("property"))
+    if (
+        "format binary_little_endian 1.0" not in lines
+        or len(elements) != 1
+        or elements[0][:2] != ["element", "vertex"]
+        or properties != _CANONICAL_PLY_PROPERTIES
+    ):
+        return None
+    count = int(elements[0][2]) if len(elements[0]) == 3 and elements[0][2].isdigit() else -1
+    start = end + len(b"end_header\n")
+    if count < 0 or len(raw) - start < count * _CANONICAL_PLY_VERTEX.itemsize:
+        return None  # malformed or truncated: open3d's reader reports it
+    vertices = np.frombuffer(raw, dtype=_CANONICAL_PLY_VERTEX, count=count, offset=start)
+    return PointCloud(points_map=vertices["xyz"].copy(), colors=vertices["rgb"].copy())
+
+
 def read_cloud(path: Path) -> PointCloud:
-    """Read a PLY point cloud with colours.
+    """Read a PLY point cloud with colours (the canonical layout with numpy, any other with open3d).
 
     Raises:
         FormatError: missing, unreadable, or without float xyz.
     """
-    import open3d as o3d
-
     if not path.is_file():
         msg = f"{path}: file is missing"
         raise FormatError(msg)
-    head = path.read_bytes()[:3]
-    if head != b"ply":
-        msg = f"{path}: not a PLY file (magic {head!r})"
+    raw = path.read_bytes()
+    if raw[:3] != b"ply":
+        msg = f"{path}: not a PLY file (magic {raw[:3]!r})"
         raise FormatError(msg)
+    if (canonical := _read_canonical_ply(raw)) is not None:
+        return canonical
+    import open3d as o3d  # slow import, only for PLY layouts realim does not write
+
     pcd = o3d.t.io.read_point_cloud(path)
     if "positions" not in pcd.point:
         msg = f"{path}: PLY has no readable vertex x, y, z"

@@ -62,3 +62,21 @@ def test_reader_errors(tmp_path: Path) -> None:
     (tmp_path / "sequence.json").write_text(json.dumps({"format": "realim-sequence", "format_version": 9}))
     with pytest.raises(FormatError, match="format_version 9 is not supported"):
         _ = SequenceReader(tmp_path).manifest
+
+
+def test_canonical_ply_fast_path_matches_open3d(tmp_path: Path) -> None:
+    import open3d as o3d
+
+    from realim.sequence import PointCloud, read_cloud, write_cloud
+
+    rng = np.random.default_rng(0)
+    cloud = PointCloud(rng.normal(size=(5000, 3)).astype(np.float32), rng.integers(0, 256, (5000, 3), np.uint8))
+    write_cloud(tmp_path / "c.ply", cloud)
+    fast = read_cloud(tmp_path / "c.ply")
+    slow = o3d.t.io.read_point_cloud(tmp_path / "c.ply")
+    assert np.array_equal(fast.points_map, slow.point.positions.numpy())
+    assert np.array_equal(fast.colors, slow.point.colors.numpy()) and np.array_equal(fast.colors, cloud.colors)
+    ascii_cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor.from_numpy(cloud.points_map))
+    o3d.t.io.write_point_cloud(tmp_path / "a.ply", ascii_cloud, write_ascii=True)  # another layout: open3d reads it
+    other = read_cloud(tmp_path / "a.ply")
+    assert np.allclose(other.points_map, cloud.points_map, atol=1e-5) and (other.colors == 200).all()

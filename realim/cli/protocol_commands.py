@@ -127,33 +127,63 @@ def windows(dataset_path: Path, split: str, set_name: str, protocol: str, map_va
 @click.option(
     "--method",
     type=click.Choice(["zero", "cv", "kalman", "oracle"]),
-    required=True,
     help="Baseline: zero velocity, constant velocity, Kalman filter (tuned on train), or the oracle.",
+)
+@click.option(
+    "--checkpoint",
+    type=existing_path,
+    help="A trained model's checkpoint (realim train), instead of --method.",
 )
 @dataset_option
 @split_option
 @set_option
 @protocol_option
+@click.option(
+    "--map",
+    "map_variant",
+    type=click.Choice(["full", "partial", "unknown"]),
+    help="With --checkpoint: feed this local map instead of the model's own (the authors' evaluation ablations).",
+)
 @click.option("-o", "--out", type=new_path, required=True, help="Prediction file to write (never overwritten).")
-def predict(method: str, dataset_path: Path, split: str, set_name: str, protocol: str, out: Path) -> None:
-    """Write a prediction file of a baseline for a set of a split.
+def predict(method: str | None, checkpoint: Path | None, dataset_path: Path, split: str, set_name: str,
+            protocol: str, map_variant: str | None, out: Path) -> None:  # fmt: skip
+    """Write a prediction file of a baseline or a trained model for a set of a split.
 
-    `oracle` writes the true futures (pipeline checks, upper bounds); its metadata marks it and the benchmark
-    server refuses it.
+    Give exactly one of --method and --checkpoint. `oracle` writes the true futures (pipeline checks, upper
+    bounds); its metadata marks it and the benchmark server refuses it.
 
     \b
     Example:
         realim predict --method cv --dataset realim-demo/sim-im --split default -o cv.npz
+        realim predict --checkpoint pathnet-gru-compact.pt --dataset realim-demo/sim-im -o pg.npz
     """
+    if (method is None) == (checkpoint is None):
+        msg = "give exactly one of --method and --checkpoint"
+        raise click.UsageError(msg)
+    if map_variant is not None and checkpoint is None:
+        msg = "--map goes with --checkpoint (baselines read no map)"
+        raise click.UsageError(msg)
     from realim.dataset import open_dataset
-    from realim.models.baselines import predict_baseline
+    from realim.io import refuse_existing
     from realim.prediction import write_prediction
     from realim.protocol import load_protocol
 
+    refuse_existing(out)  # before minutes of forecasting, not after
     proto = load_protocol(protocol)
-    pred = predict_baseline(method, open_dataset(dataset_path), split, set_name, proto)
+    ds = open_dataset(dataset_path)
+    if checkpoint is not None:
+        from realim.inputs import MapVariant
+        from realim.models.predictor import predict_checkpoint
+
+        variant = None if map_variant is None else MapVariant(map_variant)
+        pred = predict_checkpoint(checkpoint, ds, split, set_name, proto, map_variant=variant, progress=True)
+    else:
+        from realim.models.baselines import predict_baseline
+
+        pred = predict_baseline(str(method), ds, split, set_name, proto)
     write_prediction(out, pred)
-    click.echo(f"wrote {out}: {method} forecasts of {pred.window_ids.size} windows ({split}/{set_name}, {proto.name})")
+    name = pred.metadata["method"]
+    click.echo(f"wrote {out}: {name} forecasts of {pred.window_ids.size} windows ({split}/{set_name}, {proto.name})")
 
 
 @click.command()

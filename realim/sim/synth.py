@@ -1,5 +1,6 @@
 """Sim-IM datasets: buildings, actors, walks, skeletons and robots put together into canonical sequences."""
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
@@ -196,6 +197,24 @@ def simulate_sequence(
     return Sequence(meta=meta, human=human, robot=robot, grid=building.grid, cloud=cloud)
 
 
+def simulated_sequences(
+    config: SynthConfig, clips: list[Motion] | None = None
+) -> Iterator[tuple[SequencePlan, Building, ActorBody, Sequence]]:
+    """Every sequence of a configuration, building by building: its plan, building, actor and truth.
+
+    Each building (and its truth cloud) is made once, when its first sequence is due.
+    """
+    specs = building_specs(config.buildings, config.seed)
+    bodies = actor_pool(config)
+    plans = sequence_plans(config, specs)
+    for b, spec in enumerate(specs):
+        building = make_building(spec.code, spec.seed, params=spec.params)
+        cloud = surface_cloud(building, seed=spec.seed)
+        for plan in (p for p in plans if p.building == b):
+            body = bodies[plan.actor]
+            yield plan, building, body, simulate_sequence(plan, building, cloud, body, config, clips)
+
+
 def synth_canonical(out: Path, config: SynthConfig, *, progress: bool = True) -> Path:
     """Write a canonical Sim-IM dataset with its default and cross-building splits.
 
@@ -207,7 +226,6 @@ def synth_canonical(out: Path, config: SynthConfig, *, progress: bool = True) ->
     """
     specs = building_specs(config.buildings, config.seed)
     plans = sequence_plans(config, specs)
-    bodies = actor_pool(config)
     clips = load_clips(config.motion_dir) if config.motion_dir else None
     motion_files = (
         [{"name": p.name, "sha256": sha256_file(p)} for p in sorted(config.motion_dir.glob("*.bvh"))]
@@ -228,12 +246,9 @@ def synth_canonical(out: Path, config: SynthConfig, *, progress: bool = True) ->
         dataset_writer(out, "sim-im", description="Sim-IM simulated ground truth", source=source) as ds,
         tqdm(total=len(plans), desc="synth", unit="seq", disable=not progress, dynamic_ncols=True) as bar,
     ):
-        for b, spec in enumerate(specs):
-            building = make_building(spec.code, spec.seed, params=spec.params)
-            cloud = surface_cloud(building, seed=spec.seed)
-            for plan in (p for p in plans if p.building == b):
-                ds.add(simulate_sequence(plan, building, cloud, bodies[plan.actor], config, clips))
-                bar.update(1)
+        for _, _, _, seq in simulated_sequences(config, clips):
+            ds.add(seq)
+            bar.update(1)
         ids = [p.id for p in plans]
         ds.add_split(by_sequence(ids, seed=config.seed))
         if config.buildings >= 2:

@@ -1,0 +1,127 @@
+"""`realim convert` of a default simulated recording on 2 cores: real-time factor, ratio to merely iterating
+the bag's messages, peak memory, accuracy against truth, and `--jobs` over several recordings.
+
+Run: .venv/bin/python -m benchmarks.bench_convert [--minutes 4] [--repeats 3] [--recording DIR]
+
+The recording (default rig jiang2024 at its real resolutions, default detector noise) is simulated once into
+DIR (default $REALIM_CACHE/bench-convert or ~/.cache/realim/bench-convert) and reused. Budgets (issue 4): at
+least 10x faster than real time, within 3x of iterating every message of the bag, peak memory under 2 GB.
+Iterating and converting are timed in the same run; converting runs as the `realim convert` command in a
+fresh process, whose peak resident memory is read with resource.getrusage.
+"""
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from realim.converters.accuracy import compare_folders
+from realim.converters.bags import Recording
+from realim.converters.convert import find_recording
+
+from benchmarks.common import median_time
+from realim.sim.recording import RawConfig, synth_raw
+from realim.sim.synth import SynthConfig
+
+
+def cache_dir(minutes: float) -> Path:
+    """Where the benchmark's recording is kept between runs."""
+    root = os.environ.get("REALIM_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", "~/.cache")) / "realim"
+    return Path(root).expanduser() / "bench-convert" / f"{minutes:g}min"
+
+
+def ensure_recording(folder: Path, minutes: float) -> Path:
+    """The recording folder, simulated first if absent (prints how long that took)."""
+    if not folder.exists():
+        t0 = time.perf_counter()
+        config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=0)
+        synth_raw(folder, config, RawConfig(workers=2), progress=True)
+        print(f"simulated {minutes:g} min of raw recording in {time.perf_counter() - t0:.0f} s (2 processes)")
+    return next(p for p in sorted(folder.iterdir()) if p.is_dir())
+
+
+def iterate_all(bags: list[Path]) -> int:
+    """Read every message of the bags once (the baseline: no decoding)."""
+    with Recording(bags) as rec:
+        return sum(1 for _ in rec.messages(rec.topics))
+
+
+def convert_command(inputs: list[str], out: Path, extra: list[str]) -> tuple[float, float]:
+    """Run `realim convert` in a fresh process: (wall seconds, peak resident MB of that process)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t0 = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "realim", "convert", *inputs, "-o", str(out), "--quiet", *extra],
+        check=True,
+        capture_output=True,
+    )
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # max over children so far, kB
+    return wall, max(peak, before) / 1024.0
+
+
+def main() -> None:
+    """Print the figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=4.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--recording", type=Path, default=None)
+    args = parser.parse_args()
+    rec = ensure_recording(args.recording or cache_dir(args.minutes), args.minutes)
+    bags, db = find_recording(rec)
+    size_gb = sum(b.stat().st_size for b in bags) / 1e9
+    duration = float(json.loads((rec / "recording.json").read_text())["duration_s"])
+    iterate_all(bags)  # warm the page cache, as the conversions below find it
+    with tempfile.TemporaryDirectory() as tmp:
+        iterate_s, count = median_time(lambda: iterate_all(bags), args.repeats)
+        runs, peaks = [], []
+        for k in range(args.repeats):
+            wall, peak = convert_command([*map(str, bags), "--rtabmap", str(db)], Path(tmp) / f"c{k}", [])
+            runs.append(wall)
+            peaks.append(peak)
+        convert_s = statistics.median(runs)
+        accuracy = compare_folders(Path(tmp) / "c0", rec / "truth")
+        jobs_dir = Path(tmp) / "jobs"
+        jobs_dir.mkdir()
+        for name in ("a_f1_seq1", "b_f1_seq2"):  # two recordings: links to the same files
+            (jobs_dir / name).mkdir()
+            for p in [*bags, db]:
+                (jobs_dir / name / p.name).symlink_to(p)
+        one, _ = convert_command(
+            [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")], Path(tmp) / "j1", ["--jobs", "1"]
+        )
+        two, _ = convert_command(
+            [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")], Path(tmp) / "j2", ["--jobs", "2"]
+        )
+        shutil.rmtree(jobs_dir)
+    print(
+        f"convert of {duration:.0f} s of raw recording ({size_gb:.2f} GB of bags, {count} messages), 2 cores, "
+        f"median of {args.repeats}:"
+    )
+    print(f"  iterate every message      {iterate_s:7.2f} s")
+    print(f"  realim convert (command)   {convert_s:7.2f} s   = {duration / convert_s:5.1f}x real time (budget >= 10x)")
+    print(f"  convert / iterate          {convert_s / iterate_s:7.2f}     (budget <= 3)")
+    print(f"  peak memory (RSS)          {max(peaks):7.0f} MB  (budget < 2048 MB)")
+    print(f"  2 recordings, --jobs 1     {one:7.2f} s")
+    print(f"  2 recordings, --jobs 2     {two:7.2f} s")
+    a = accuracy
+    print(
+        f"accuracy against truth: MPJPE {a.mpjpe_mm:.1f} mm, root-relative {a.root_relative_mpjpe_mm:.1f} mm, "
+        f"root path {a.root_path_mm:.1f} mm (p95 {a.root_path_p95_mm:.1f})"
+    )
+    print(
+        f"  robot <= {a.robot_position_max_mm:.1f} mm / {a.robot_heading_max_deg:.2f} deg, map "
+        f"{100 * a.map_occupied_agreement:.1f} % of occupied cells within a cell, coverage {a.coverage:.2f}"
+    )
+    print("  per joint (mm): " + ", ".join(f"{k} {v:.0f}" for k, v in a.mpjpe_per_joint_mm.items()))
+
+
+if __name__ == "__main__":
+    main()

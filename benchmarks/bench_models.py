@@ -1,0 +1,175 @@
+"""The reference models: inference latency and throughput, and their results in the paper's Table II layout.
+
+Run:
+    .venv/bin/python -m benchmarks.bench_models latency
+    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/
+
+`latency` times one forecast (batch 1: PathNet + PoseNet, heatmaps and soft-argmax included, in inference
+mode, from actor-frame inputs; building the local map is not included) on one core and one torch thread, for the
+`compact` and the `paper` sizes in the same run, and the batch-64 throughput.
+`table` predicts and scores, on the split's test set, the baselines and every checkpoint found in the folder
+under the names docs/models.md trains them to (rows whose checkpoint is missing are skipped), for all windows,
+the windows whose future turns, and (Sim-IM) the turns within 2 m of a junction.
+"""
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from benchmarks.common import median_time, pin_one_core
+from realim.dataset import DatasetReader, open_dataset
+from realim.inputs import MapVariant
+from realim.models.baselines import predict_baseline
+from realim.models.config import ModelKind, load_config
+from realim.models.evaluation import near_places, subset, turning_windows
+from realim.models.network import Forecaster, InputSpec, count_parameters
+from realim.models.predictor import predict_checkpoint
+from realim.prediction import Prediction
+from realim.protocol import Protocol, load_protocol
+from realim.score import Truth, load_truth, score_prediction
+from realim.sim.building import DEFAULT_BUILDINGS, make_building
+from realim.sim.floorplan import PlaceKind
+
+# (row label, checkpoint file in --checkpoints or a baseline, map fed at prediction: None = the model's own)
+ROWS: tuple[tuple[str, str, MapVariant | None], ...] = (
+    ("TR", "tr-compact.pt", None),
+    ("zero velocity", "zero", None),
+    ("constant velocity", "cv", None),
+    ("Kalman", "kalman", None),
+    ("PathNet+TR", "pathnet-tr-compact.pt", None),
+    ("PathNet+GRU", "pathnet-gru-compact.pt", None),
+    ("PathNet (partial), trained so", "pathnet-gru-compact-partial-map.pt", None),
+    ("PathNet (unknown), trained so", "pathnet-gru-compact-unknown-map.pt", None),
+    ("PathNet (partial), at test only", "pathnet-gru-compact.pt", MapVariant.PARTIAL),
+    ("PathNet (unknown), at test only", "pathnet-gru-compact.pt", MapVariant.UNKNOWN),
+    ("w/o L_col", "pathnet-gru-compact-no-collision.pt", None),
+    ("w/o L_map", "pathnet-gru-compact-no-map-loss.pt", None),
+)
+JUNCTION_RADIUS_M = 2.0
+
+
+def _forecaster(config: str) -> Forecaster:
+    torch.manual_seed(0)
+    return Forecaster(ModelKind.PATHNET_GRU, load_config(config), InputSpec.of(load_protocol("realim-v1"))).eval()
+
+
+def _inputs(batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A walker's history (straight at 1.2 m/s, ending at the actor origin) and a corridor's local map."""
+    t = torch.arange(-14, 1, dtype=torch.float32) * 0.2
+    history = torch.zeros(batch, 15, 18, 3)
+    history[..., 0] = 1.2 * t[None, :, None]
+    history[..., 2] = 0.9
+    local_map = torch.zeros(batch, 40, 40)
+    local_map[:, 12:14, :] = local_map[:, 26:28, :] = 3.0
+    return history, local_map
+
+
+def latency() -> None:
+    """Print batch-1 latency of both sizes and batch-64 throughput, one core, one torch thread."""
+    core = pin_one_core()
+    torch.set_num_threads(1)
+    print(f"one core (#{core}), torch {torch.__version__}, {torch.get_num_threads()} thread\n")
+    print("| model | parameters | batch 1, ms per forecast | batch 64, forecasts/s |")
+    print("|---|---|---|---|")
+    times = {}
+    for config, reps in (("compact", 300), ("paper", 5)):
+        model = _forecaster(config)
+        one, many = _inputs(1), _inputs(64)
+        with torch.inference_mode():
+            model(*one)  # warm-up
+            t1, _ = median_time(lambda m=model, x=one: m(*x), reps)
+            t64, _ = median_time(lambda m=model, x=many: m(*x), max(3, reps // 20))
+        times[config] = t1
+        print(f"| PathNet+GRU {config} | {count_parameters(model):,} | {t1 * 1e3:.2f} | {64 / t64:,.0f} |")
+        del model
+    print(f"\npaper / compact latency: {times['paper'] / times['compact']:.0f}x")
+
+
+def _junctions(dataset: DatasetReader, truth: Truth) -> np.ndarray | None:
+    """(W,) windows whose future passes within JUNCTION_RADIUS_M of a junction, or None without Sim-IM sources."""
+    specs = {(s.code, s.seed): s for s in DEFAULT_BUILDINGS}
+    out = np.zeros(truth.future.shape[0], dtype=bool)
+    for s, seq_id in enumerate(truth.index.sequence_ids):
+        sim = dataset.sequence(seq_id).manifest.get("source", {}).get("simulator")
+        spec = specs.get((sim["building"], sim["building_seed"])) if sim else None
+        if spec is None:
+            return None
+        building = make_building(spec.code, spec.seed, params=spec.params)
+        places = building.places_of(PlaceKind.JUNCTION_L, PlaceKind.JUNCTION_T, PlaceKind.JUNCTION_X)
+        sel = truth.seq_of_window == s
+        out[sel] = near_places(truth.future[sel], np.array([p.xy_m for p in places]), JUNCTION_RADIUS_M)
+    return out
+
+
+def _predict(source: str, variant: MapVariant | None, folder: Path, ds: DatasetReader, split: str,
+             protocol: Protocol) -> Prediction | None:  # fmt: skip
+    if not source.endswith(".pt"):
+        return predict_baseline(source, ds, split, "test", protocol)
+    path = folder / source
+    return predict_checkpoint(path, ds, split, "test", protocol, map_variant=variant) if path.is_file() else None
+
+
+def _row(label: str, result: dict[str, Any], labels: tuple[str, ...]) -> str:
+    def cell(v: float | None) -> str:
+        return "n/a" if v is None else f"{v:.1f}"
+
+    pose = result["pose_mm"] or dict.fromkeys(labels)
+    cells = [cell(result["path_mm"][k]) for k in labels] + [cell(pose[k]) for k in labels]
+    return f"| {label} | " + " | ".join(cells) + f" | {result['collision_rate']['prediction']:.1%} |"
+
+
+def table(dataset: Path, folder: Path, split: str, protocol_name: str) -> None:
+    """Print the results tables: all test windows, turning windows, turns at junctions."""
+    protocol = load_protocol(protocol_name)
+    ds = open_dataset(dataset)
+    truth = load_truth(ds, split, "test", protocol)
+    turning = turning_windows(truth.history, truth.future, protocol)
+    junction = _junctions(ds, truth)
+    subsets: dict[str, np.ndarray] = {"all test windows": np.ones(turning.size, dtype=bool), "turning": turning}
+    if junction is not None:
+        subsets[f"turning within {JUNCTION_RADIUS_M:g} m of a junction"] = turning & junction
+    for name in [k for k, mask in subsets.items() if not mask.any()]:
+        print(f"(no {name} windows in the test set)")
+        del subsets[name]
+    rows: dict[str, list[str]] = {name: [] for name in subsets}
+    labels = protocol.labels
+    for label, source, variant in ROWS:
+        pred = _predict(source, variant, folder, ds, split, protocol)
+        if pred is None:
+            print(f"(skipped {label}: no {folder / source})")
+            continue
+        for name, mask in subsets.items():
+            result = score_prediction(*subset(pred, truth, mask), protocol, bootstrap_rounds=1)
+            rows[name].append(_row(label, result, labels))
+    head = "| method | " + " | ".join([f"path {k}" for k in labels] + [f"pose {k}" for k in labels])
+    for name, lines in rows.items():
+        n = int(subsets[name].sum())
+        print(f"\n{split} split, test set ({', '.join(truth.index.sequence_ids)}), {name}: {n} windows, "
+              f"protocol {protocol.name}, mm\n")  # fmt: skip
+        print(head + " | collisions |")
+        print("|---" * (2 * len(labels) + 2) + "|")
+        print("\n".join(lines))
+
+
+def main() -> None:
+    """Dispatch to `latency` or `table`."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="what", required=True)
+    sub.add_parser("latency")
+    t = sub.add_parser("table")
+    t.add_argument("--dataset", type=Path, required=True)
+    t.add_argument("--checkpoints", type=Path, required=True, help="folder of the trained checkpoints")
+    t.add_argument("--split", default="default")
+    t.add_argument("--protocol", default="realim-v1")
+    args = parser.parse_args()
+    run: Callable[[], None] = latency if args.what == "latency" else (
+        lambda: table(args.dataset, args.checkpoints, args.split, args.protocol))  # fmt: skip
+    run()
+
+
+if __name__ == "__main__":
+    main()

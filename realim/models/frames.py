@@ -1,0 +1,36 @@
+"""Torch helpers shared by the pose networks: root-relative poses and poses placed on a path."""
+
+import torch
+from torch import Tensor
+
+from realim.skeleton import ROOT
+
+
+def root_relative(joints: Tensor) -> Tensor:
+    """Joints minus their frame's root; missing (NaN) joints become 0, so networks can read them.
+
+    Args:
+        joints: (B, T, J, 3) joints, metres.
+
+    Returns:
+        (B, T, J, 3) root-relative joints (the root itself is 0), metres.
+    """
+    return torch.nan_to_num(joints - joints[:, :, ROOT : ROOT + 1])
+
+
+def place_on_path(relative: Tensor, path_xy: Tensor, root_z: Tensor) -> Tensor:
+    """Full poses from root-relative ones: shifted to the path's (x, y) at the last observed root height.
+
+    As in the authors' `Path_GRU.pred_posenet`, the relative pose is not re-centred, so a root offset the
+    pose network predicts moves the root off the path.
+
+    Args:
+        relative: (B, F, J, 3) root-relative poses, metres.
+        path_xy: (B, F, 2) path, metres.
+        root_z: (B,) height of the last observed root, metres.
+
+    Returns:
+        (B, F, J, 3) poses, metres.
+    """
+    z = root_z[:, None, None].expand(*path_xy.shape[:2], 1)
+    return relative + torch.cat([path_xy, z], dim=-1)[:, :, None, :]

@@ -1,0 +1,392 @@
+"""RGB-D rendering of the Sim-IM rig's RealSense cameras: the building by open3d ray casting, the person as capsules.
+
+The static building is built into one open3d `RaycastingScene` per recording. Each frame casts the camera's
+rays into it (optionally on a coarser block grid, upsampled: `render_block`), then intersects the person's
+body analytically (one capsule per bone, spheres for head, nose and feet) on the full-resolution rays of
+each capsule's image box, and keeps the nearer hit per pixel. Rays are made per pixel centre from the camera
+model itself (distortion included) in the optical frame with z = 1, so `t_hit` is the z-depth and there is no
+half-pixel offset to mind (open3d's `create_rays_pinhole` shoots through (u + 0.5, v + 0.5)).
+
+Depth is 16-bit millimetres as the aligned RealSense stream gives it: noise growing with z^2, holes at depth
+edges, 0 beyond range.
+"""
+
+from dataclasses import dataclass
+from enum import IntEnum, unique
+from typing import Final
+
+import cv2
+import numpy as np
+
+from realim.camera import PinholeCamera
+from realim.errors import SimError
+from realim.geometry import transform_points
+from realim.sim.actor import ActorBody
+from realim.sim.building import Building, face_rgb
+from realim.skeleton import Joint
+from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt, NDArrayU8
+
+_REFERENCE_STATURE_M: Final = 1.72
+_NOISE_BANK: Final = 2048  # side of the precomputed standard-normal field depth noise is cut from
+
+
+@unique
+class BodyPart(IntEnum):
+    """What a body capsule is dressed in."""
+
+    SKIN = 0
+    SHIRT = 1
+    TROUSERS = 2
+    SHOES = 3
+
+
+J = Joint
+# Capsules between joints (or spheres where both ends are one joint): radius in metres at 1.72 m stature,
+# scaled with the actor's height. Radii are typical half-depths of the body: pelvis 9 cm, chest sides 7 cm,
+# thigh 7 cm at the hip, shin 5 cm, upper arm 4.5 cm, forearm 3.5 cm.
+BONES: Final[tuple[tuple[int, int, float, BodyPart], ...]] = (
+    (J.LEFT_HIP, J.RIGHT_HIP, 0.09, BodyPart.TROUSERS),
+    (J.LEFT_HIP, J.LEFT_SHOULDER, 0.07, BodyPart.SHIRT),
+    (J.RIGHT_HIP, J.RIGHT_SHOULDER, 0.07, BodyPart.SHIRT),
+    (J.LEFT_SHOULDER, J.RIGHT_SHOULDER, 0.06, BodyPart.SHIRT),
+    (J.LEFT_SHOULDER, J.LEFT_ELBOW, 0.045, BodyPart.SHIRT),
+    (J.RIGHT_SHOULDER, J.RIGHT_ELBOW, 0.045, BodyPart.SHIRT),
+    (J.LEFT_ELBOW, J.LEFT_WRIST, 0.035, BodyPart.SKIN),
+    (J.RIGHT_ELBOW, J.RIGHT_WRIST, 0.035, BodyPart.SKIN),
+    (J.LEFT_HIP, J.LEFT_KNEE, 0.07, BodyPart.TROUSERS),
+    (J.RIGHT_HIP, J.RIGHT_KNEE, 0.07, BodyPart.TROUSERS),
+    (J.LEFT_KNEE, J.LEFT_ANKLE, 0.05, BodyPart.TROUSERS),
+    (J.RIGHT_KNEE, J.RIGHT_ANKLE, 0.05, BodyPart.TROUSERS),
+    (J.LEFT_ANKLE, J.LEFT_ANKLE, 0.05, BodyPart.SHOES),
+    (J.RIGHT_ANKLE, J.RIGHT_ANKLE, 0.05, BodyPart.SHOES),
+    (J.NOSE, J.NOSE, 0.02, BodyPart.SKIN),
+)
+_HEAD_RADIUS_M: Final = 0.086  # head sphere about the ears' midpoint
+_NECK_RADIUS_M: Final = 0.05  # shoulder centre to the head centre
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """How the depth stream departs from the true z-depth.
+
+    Attributes:
+        sd_per_m2: standard deviation of the noise per z^2 (RealSense stereo: error grows with z^2), 1/m.
+        edge_jump: relative depth jump between neighbouring pixels that counts as an edge.
+        edge_hole_prob: chance that an edge pixel reads 0 (aligned-depth holes at occlusion edges).
+        min_m: nearest measurable depth.
+    """
+
+    sd_per_m2: float = 0.0015
+    edge_jump: float = 0.05
+    edge_hole_prob: float = 0.5
+    min_m: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not (self.sd_per_m2 >= 0 and self.edge_jump > 0 and 0 <= self.edge_hole_prob <= 1 and self.min_m >= 0):
+            msg = f"depth noise {self} needs sd >= 0, edge_jump > 0, 0 <= hole prob <= 1, min_m >= 0"
+            raise SimError(msg)
+
+
+@dataclass(frozen=True)
+class Capsules:
+    """A body as capsules in some frame.
+
+    Attributes:
+        a: (C, 3) first end of each capsule, metres.
+        b: (C, 3) second end (equal to `a` for a sphere).
+        radius_m: (C,) radii.
+        part: (C,) `BodyPart` of each.
+    """
+
+    a: NDArrayF64
+    b: NDArrayF64
+    radius_m: NDArrayF64
+    part: NDArrayInt
+
+    def transformed(self, T_b_a: NDArrayFloat) -> "Capsules":
+        """The same capsules in another frame (`T_b_a` maps the current frame a into b)."""
+        return Capsules(transform_points(T_b_a, self.a), transform_points(T_b_a, self.b), self.radius_m, self.part)
+
+
+def body_capsules(joints: NDArrayFloat, body: ActorBody) -> Capsules:
+    """The person's capsules for one frame.
+
+    Args:
+        joints: (18, 3) joints, metres, any frame.
+        body: the actor (radii scale with stature).
+
+    Returns:
+        Capsules in the joints' frame (bones, head and neck).
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    scale = body.height_m / _REFERENCE_STATURE_M
+    head = 0.5 * (j[J.LEFT_EAR] + j[J.RIGHT_EAR])
+    neck = 0.5 * (j[J.LEFT_SHOULDER] + j[J.RIGHT_SHOULDER])
+    a = np.concatenate([j[[b[0] for b in BONES]], [head, neck]])
+    b = np.concatenate([j[[b[1] for b in BONES]], [head, head]])
+    radius = scale * np.array([b[2] for b in BONES] + [_HEAD_RADIUS_M, _NECK_RADIUS_M])
+    part = np.array([int(b[3]) for b in BONES] + [BodyPart.SKIN, BodyPart.SKIN])
+    return Capsules(a, b, radius, part)
+
+
+def ray_capsule_depth(dirs: NDArrayF32, capsules: Capsules) -> tuple[NDArrayF32, NDArrayInt]:
+    """Nearest hit of rays from the origin with capsules (rays starting inside a capsule miss it).
+
+    Args:
+        dirs: (M, 3) ray directions in the capsules' frame with z = 1, so the ray parameter is the z-depth.
+        capsules: capsules in the same frame (the optical frame: origin at the camera centre).
+
+    Returns:
+        (M,) z-depth of the nearest hit (inf for none), metres, and (M,) index of the capsule hit (-1 none).
+    """
+    x, y = np.asarray(dirs[:, 0], dtype=np.float32), np.asarray(dirs[:, 1], dtype=np.float32)
+    best = np.full(x.size, np.inf, dtype=np.float32)
+    which = np.full(x.size, -1, dtype=np.int64)
+    for c, (a, b, r) in enumerate(zip(capsules.a, capsules.b, capsules.radius_m, strict=True)):
+        t = _capsule_hits(x, y, a, b, float(r))
+        nearer = t < best
+        best[nearer] = t[nearer]
+        which[nearer] = c
+    return best, which
+
+
+def _capsule_hits(x: NDArrayF32, y: NDArrayF32, a: NDArrayF64, b: NDArrayF64, r: float) -> NDArrayF32:
+    """z-depth of the first hit of rays (x, y, 1) from the origin with one capsule (inf where missed).
+
+    The cylinder solves |w - (w.ba / ba.ba) ba| = r for w = t d - a, times ba.ba; the end spheres solve
+    |t d - end| = r. Dot products with d = (x, y, 1) are written out (no BLAS: see SceneRenderer._static).
+    """
+    dd = x * x + y * y + np.float32(1.0)
+    out = np.full(x.shape, np.inf, dtype=np.float32)
+    ba = b - a
+    baba = float(ba @ ba)
+    if baba > 1e-12:
+        bard = x * np.float32(ba[0]) + y * np.float32(ba[1]) + np.float32(ba[2])
+        rdoa = -(x * np.float32(a[0]) + y * np.float32(a[1]) + np.float32(a[2]))
+        baoa, oaoa = -float(ba @ a), float(a @ a)
+        qa = baba * dd - bard * bard
+        qb = baba * rdoa - baoa * bard
+        h = qb * qb - qa * np.float32(baba * oaoa - baoa * baoa - r * r * baba)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (-qb - np.sqrt(h)) / qa
+            along = baoa + t * bard
+        side = (h >= 0) & (qa > 1e-12) & (along > 0) & (along < baba) & (t > 0)
+        out[side] = t[side]
+    for end in (a, b):
+        sb = -(x * np.float32(end[0]) + y * np.float32(end[1]) + np.float32(end[2]))
+        h = sb * sb - dd * np.float32(float(end @ end) - r * r)
+        with np.errstate(invalid="ignore"):
+            t = (-sb - np.sqrt(h)) / dd
+        cap = (h >= 0) & (t > 0) & (t < out)
+        out[cap] = t[cap]
+    return out
+
+
+@dataclass(frozen=True)
+class CameraRays:
+    """Per-pixel ray directions of a camera in its optical frame (z = 1), at full resolution and on blocks.
+
+    Attributes:
+        camera: the camera model (distortion included).
+        full: (H, W, 3) float32 direction of each pixel centre.
+        block: block edge of the coarse static render (1 = every pixel).
+        coarse: (H / block, W / block, 3) float32 directions through block centres.
+    """
+
+    camera: PinholeCamera
+    full: NDArrayF32
+    block: int
+    coarse: NDArrayF32
+
+
+def camera_rays(camera: PinholeCamera, block: int = 1) -> CameraRays:
+    """Precompute a camera's rays.
+
+    Raises:
+        SimError: the block does not divide the image size.
+    """
+    if block < 1 or camera.width % block or camera.height % block:
+        msg = f"render block {block} must divide the {camera.width}x{camera.height} image; use 1 or a divisor"
+        raise SimError(msg)
+    v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
+    full = camera.unproject(np.stack([u, v], axis=-1)).astype(np.float32)
+    if block == 1:
+        return CameraRays(camera=camera, full=full, block=1, coarse=full)
+    centre = (block - 1) / 2.0
+    vb, ub = np.mgrid[0 : camera.height // block, 0 : camera.width // block].astype(np.float64) * block + centre
+    coarse = camera.unproject(np.stack([ub, vb], axis=-1)).astype(np.float32)
+    return CameraRays(camera=camera, full=full, block=block, coarse=coarse)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered RGB-D frame.
+
+    Attributes:
+        rgb: (H, W, 3) uint8 colour.
+        depth_mm: (H, W) uint16 depth as the sensor reports it, mm (0 invalid).
+        depth_true_m: (H, W) float32 exact z-depth of what each pixel sees, metres (inf for nothing).
+    """
+
+    rgb: NDArrayU8
+    depth_mm: np.ndarray
+    depth_true_m: NDArrayF32
+
+
+class SceneRenderer:
+    """Renders RGB-D frames of a building and a person; the building's ray-casting scene is built once."""
+
+    def __init__(self, building: Building, *, clothes_seed: int = 0, noise: DepthNoise = DepthNoise()) -> None:
+        import open3d as o3d  # slow import (0.6 s), only when rendering
+
+        self._o3d = o3d
+        mesh = building.mesh
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(
+            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+        )
+        # Flat shading under a fixed light: each face's colour is precomputed, a frame is one gather.
+        light = np.array([0.3, 0.5, 0.81])
+        shade = 0.6 + 0.4 * np.abs(np.asarray(mesh.face_normals) @ (light / np.linalg.norm(light)))
+        self.face_rgb = np.vstack([np.clip(face_rgb(mesh) * shade[:, None], 0, 255), [0, 0, 0]]).astype(np.uint8)
+        rng = np.random.default_rng([clothes_seed, 0xC107])
+        self.part_rgb = np.array(
+            [[224, 172, 140], rng.integers(30, 230, 3), rng.integers(20, 140, 3), [40, 36, 34]], dtype=np.float32
+        )
+        self.noise = noise
+        bank = np.random.default_rng([clothes_seed, 0x0153])
+        # Stereo depth noise is correlated over a few pixels (the matcher's window), not white.
+        normal = cv2.GaussianBlur(bank.standard_normal((_NOISE_BANK, _NOISE_BANK), dtype=np.float32), (0, 0), 1.5)
+        self.normal_bank = normal / normal.std()
+        self.uniform_bank = bank.random((_NOISE_BANK, _NOISE_BANK), dtype=np.float32)
+
+    def _static(self, T_map_optical: NDArrayF64, dirs: NDArrayF32) -> tuple[NDArrayF32, NDArrayU8]:
+        """(h, w) z-depth (inf for nothing) and (h, w, 3) colour of the building along rays."""
+        R, origin = T_map_optical[:3, :3].astype(np.float32), T_map_optical[:3, 3].astype(np.float32)
+        h, w = dirs.shape[:2]
+        rays = np.empty((h * w, 6), dtype=np.float32)
+        rays[:, :3] = origin
+        # einsum, not matmul: multi-threaded BLAS contends with open3d's worker threads (50x slower on 2 cores)
+        np.einsum("ij,kj->ik", dirs.reshape(-1, 3), R, out=rays[:, 3:])
+        hit = self.scene.cast_rays(self._o3d.core.Tensor(rays))
+        t = hit["t_hit"].numpy()
+        face = hit["primitive_ids"].numpy().astype(np.int64)
+        face[~np.isfinite(t)] = len(self.face_rgb) - 1  # the black entry: nothing hit
+        return t.reshape(h, w), self.face_rgb[face].reshape(h, w, 3)
+
+    def _body(self, rays: CameraRays, capsules_cam: Capsules, depth: NDArrayF32, rgb: NDArrayU8) -> None:
+        """Draw the person into full-resolution depth and colour, in place, where it is nearer."""
+        for c in range(capsules_cam.radius_m.size):
+            a, b, r = capsules_cam.a[c], capsules_cam.b[c], float(capsules_cam.radius_m[c])
+            box = _capsule_box(rays.camera, a, b, r)
+            if box is None:
+                continue
+            r0, r1, c0, c1 = box
+            x, y = rays.full[r0:r1, c0:c1, 0], rays.full[r0:r1, c0:c1, 1]
+            t = _capsule_hits(x, y, a, b, r)
+            region = depth[r0:r1, c0:c1]  # views: assignments below draw into the frame
+            nearer = t < region
+            if not nearer.any():
+                continue
+            tn = t[nearer]
+            region[nearer] = tn
+            p = np.stack([x[nearer] * tn, y[nearer] * tn, tn], axis=1).astype(np.float64)
+            axis = b - a
+            s = np.clip(((p - a) * axis).sum(axis=1) / max(float(axis @ axis), 1e-12), 0.0, 1.0)
+            normal = p - (a + s[:, None] * axis)  # length r on the surface
+            cos = np.abs((normal * p).sum(axis=1)) / (r * np.sqrt((p * p).sum(axis=1)))
+            shade = self.part_rgb[capsules_cam.part[c]] * (0.45 + 0.55 * cos)[:, None]
+            rgb[r0:r1, c0:c1][nearer] = np.clip(shade, 0, 255)
+
+    def render(
+        self,
+        rays: CameraRays,
+        T_map_optical: NDArrayF64,
+        capsules_map: Capsules | None,
+        rng: np.random.Generator,
+        *,
+        depth_max_m: float,
+        coarse: bool = True,
+    ) -> Frame:
+        """Render one frame.
+
+        Args:
+            rays: the camera's rays.
+            T_map_optical: (4, 4) pose of the optical frame in `map`.
+            capsules_map: the person in `map`, or None.
+            rng: randomness of the depth noise (per frame, so frames render independently).
+            depth_max_m: farther pixels read 0 in `depth_mm`.
+            coarse: cast the building on `rays.block` blocks (False: every pixel).
+
+        Returns:
+            The frame: colour, sensor depth and exact depth.
+        """
+        cam = rays.camera
+        block = rays.block if coarse else 1
+        t, rgb = self._static(T_map_optical, rays.coarse if coarse else rays.full)
+        if block > 1:
+            size = (cam.width, cam.height)
+            t = cv2.resize(t, size, interpolation=cv2.INTER_NEAREST)
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST)
+        t = np.ascontiguousarray(t, dtype=np.float32)
+        if capsules_map is not None:
+            self._body(rays, capsules_map.transformed(np.linalg.inv(T_map_optical)), t, rgb)
+        return Frame(rgb=rgb, depth_mm=self._sensor_depth(t, rng, depth_max_m), depth_true_m=t)
+
+    def _sensor_depth(self, z_m: NDArrayF32, rng: np.random.Generator, depth_max_m: float) -> np.ndarray:
+        """Exact z-depth -> the sensor's 16-bit mm: noise ~ z^2, holes at depth edges, 0 out of range."""
+        h, w = z_m.shape
+        oy, ox = rng.integers(0, _NOISE_BANK - h + 1), rng.integers(0, _NOISE_BANK - w + 1)
+        finite = np.isfinite(z_m)
+        z = np.where(finite, z_m, 0.0).astype(np.float32)
+        noisy = z + self.noise.sd_per_m2 * z * z * self.normal_bank[oy : oy + h, ox : ox + w]
+        jump = np.zeros((h, w), dtype=bool)
+        rel = np.abs(np.diff(z, axis=1)) > self.noise.edge_jump * np.maximum(z[:, 1:], z[:, :-1])
+        jump[:, 1:] |= rel
+        jump[:, :-1] |= rel
+        rel = np.abs(np.diff(z, axis=0)) > self.noise.edge_jump * np.maximum(z[1:], z[:-1])
+        jump[1:] |= rel
+        jump[:-1] |= rel
+        hole = jump & (self.uniform_bank[oy : oy + h, ox : ox + w] < self.noise.edge_hole_prob)
+        valid = finite & ~hole & (noisy >= self.noise.min_m) & (z <= depth_max_m)
+        return np.where(valid, np.rint(noisy * 1000.0), 0).astype(np.uint16)
+
+
+def _capsule_box(cam: PinholeCamera, a: NDArrayF64, b: NDArrayF64, r: float) -> tuple[int, int, int, int] | None:
+    """Pixel box (row0, row1, col0, col1), half-open, that holds a capsule's image; None if it is off-screen.
+
+    The capsule's bounding box corners are projected (with distortion) and the box is widened by 3 pixels;
+    a capsule reaching behind 0.05 m of the camera takes the whole image.
+    """
+    lo, hi = np.minimum(a, b) - r, np.maximum(a, b) + r
+    if hi[2] <= 0.05:
+        return None
+    if lo[2] <= 0.05:
+        return 0, cam.height, 0, cam.width
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    uv, _ = cam.project(corners)
+    c0, r0 = np.floor(uv.min(axis=0)).astype(int) - 3
+    c1, r1 = np.ceil(uv.max(axis=0)).astype(int) + 4
+    r0, c0 = max(r0, 0), max(c0, 0)
+    r1, c1 = min(r1, cam.height), min(c1, cam.width)
+    return (r0, r1, c0, c1) if r1 > r0 and c1 > c0 else None
+
+
+def visible_points(depth_true_m: NDArrayF32, uv: NDArrayF64, z_m: NDArrayF64, margin_m: NDArrayFloat) -> NDArrayBool:
+    """Whether points are the nearest thing along their pixels (nothing more than `margin_m` in front).
+
+    Args:
+        depth_true_m: (H, W) exact z-depth of the frame.
+        uv: (K, 2) pixel positions of the points.
+        z_m: (K,) their z-depth.
+        margin_m: (K,) how far in front of a point its own surface may lie (the body's half-depth there).
+
+    Returns:
+        (K,) True where not occluded (points off the image are False).
+    """
+    h, w = depth_true_m.shape
+    col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h) & np.isfinite(z_m)
+    seen = depth_true_m[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)]
+    return np.asarray(inside & (seen >= z_m - np.asarray(margin_m) - 0.05))

@@ -1,0 +1,134 @@
+"""What the viewer shows: a sequence or dataset folder resolved into sequences, each loaded for display."""
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+
+from realim.dataset import DATASET_FILE, DatasetReader, open_dataset
+from realim.errors import FormatError
+from realim.geometry import interpolate_poses
+from realim.maps import OccupancyGrid
+from realim.sequence import MANIFEST, PointCloud, SequenceReader
+from realim.typing import NDArrayF32, NDArrayF64
+from realim.viewer.keyframes import Camera, KeyframeSet, find_keyframes
+from realim.viewer.scene import scene_origin
+from realim.viewer.timeline import Timeline
+
+MAX_POINTS: Final = 3_000_000  # 15 bytes a point in one websocket message; viser caps messages at 50 MB
+
+
+@dataclass(frozen=True)
+class Source:
+    """The sequences a viewer can show, and the dataset around them (needed to check prediction files).
+
+    Attributes:
+        path: the folder given.
+        dataset: the dataset holding the sequences, or None for a sequence folder outside any dataset.
+        sequences: sequence id -> readable sequence folder, in dataset order.
+    """
+
+    path: Path
+    dataset: DatasetReader | None
+    sequences: dict[str, Path]
+
+
+def open_source(path: Path) -> Source:
+    """Resolve a sequence or dataset folder.
+
+    A sequence folder inside a dataset (its parent holds dataset.json listing it) shows that one sequence and
+    keeps the dataset for prediction files.
+
+    Raises:
+        FormatError: the path is missing, or neither a sequence nor a dataset folder.
+    """
+    path = Path(path)
+    if (path / DATASET_FILE).is_file():
+        dataset = open_dataset(path)
+        return Source(path, dataset, {r.id: r.path for r in dataset.sequences()})
+    if (path / MANIFEST).is_file():
+        reader = SequenceReader(path)
+        parent = path.resolve().parent
+        around = open_dataset(parent) if (parent / DATASET_FILE).is_file() else None
+        holds_it = around is not None and reader.id in around.sequence_ids
+        return Source(path, around if holds_it else None, {reader.id: path})
+    what = (
+        "does not exist" if not path.exists() else f"is neither a sequence ({MANIFEST}) nor a dataset ({DATASET_FILE})"
+    )
+    msg = f"{path}: {what}; pass a sequence or dataset folder"
+    raise FormatError(msg)
+
+
+@dataclass(frozen=True)
+class SequenceView:
+    """One sequence, in memory and in the shapes the scene wants.
+
+    Attributes:
+        id: sequence id.
+        rig: rig profile of the recording.
+        timeline: the human track's frames.
+        joints_map: (N, 18, 3) float32 joints in `map`, metres; NaN where missing.
+        T_map_base: (N, 4, 4) float64 robot pose at each human frame (interpolated; held at the track's ends).
+        robot_xyz_map: (M, 3) float64 every recorded robot position in `map`, metres.
+        grid: the global occupancy map.
+        cloud: the points shown (every `cloud_stride`-th point of the file).
+        cloud_total: points in the file.
+        cloud_stride: 1, or the stride that brings the cloud under the point budget.
+        origin: (3,) float64 `map` point shown at the scene's origin, metres.
+        keyframes: keyframe images per camera (empty without a keyframes/ folder).
+    """
+
+    id: str
+    rig: str
+    timeline: Timeline
+    joints_map: NDArrayF32
+    T_map_base: NDArrayF64
+    robot_xyz_map: NDArrayF64
+    grid: OccupancyGrid
+    cloud: PointCloud
+    cloud_total: int
+    cloud_stride: int
+    origin: NDArrayF64
+    keyframes: dict[Camera, KeyframeSet]
+
+
+def load_view(folder: Path, *, max_points: int = MAX_POINTS) -> SequenceView:
+    """Read a sequence folder for display.
+
+    Args:
+        folder: the sequence folder.
+        max_points: largest cloud sent to the browser; bigger clouds keep every k-th point.
+
+    Raises:
+        FormatError: the sequence is missing or malformed.
+    """
+    reader = SequenceReader(folder)
+    human, robot, cloud = reader.human, reader.robot, reader.cloud
+    total = int(cloud.points_map.shape[0])
+    stride = max(1, math.ceil(total / max_points))
+    if stride > 1:
+        cloud = PointCloud(points_map=cloud.points_map[::stride], colors=cloud.colors[::stride])
+    if robot.t.size == 0:
+        msg = f"{reader.path}: robot.npz holds no poses; the viewer needs at least one"
+        raise FormatError(msg)
+    T_map_base = (
+        interpolate_poses(human.t, robot.t, robot.T_map_base)
+        if robot.t.size > 1
+        else np.repeat(robot.T_map_base, human.t.size, axis=0)
+    )
+    return SequenceView(
+        id=reader.id,
+        rig=reader.meta.rig,
+        timeline=Timeline(human.t),
+        joints_map=human.joints_map,
+        T_map_base=T_map_base,
+        robot_xyz_map=robot.T_map_base[:, :3, 3],
+        grid=reader.grid,
+        cloud=cloud,
+        cloud_total=total,
+        cloud_stride=stride,
+        origin=scene_origin(cloud.points_map, human.root_map),
+        keyframes=find_keyframes(reader.path),
+    )

@@ -1,0 +1,128 @@
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from realim.dataset import open_dataset
+from realim.errors import ModelError, OutputExistsError
+from realim.inputs import WindowDataset
+from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint
+from realim.models.config import ModelConfig, ModelKind, PoseNetConfig, TransformerConfig, load_config
+from realim.models.losses import weighted_sum
+from realim.models.network import Forecaster, InputSpec
+from realim.models.predictor import forecast
+from realim.models.training import TrainRequest, WindowTensors, loss_terms, train_model
+from realim.protocol import load_protocol
+
+V1 = load_protocol("realim-v1")
+
+
+def short(epochs: int = 2) -> ModelConfig:
+    """`compact` at tiny widths and a short schedule: the training machinery at test speed."""
+    compact = load_config("compact")
+    return replace(
+        compact,
+        pathnet=replace(compact.pathnet, features=4, mlp_width=32),
+        posenet=PoseNetConfig(mlp_width=16, gru_width=32),
+        transformer=TransformerConfig(width=16, heads=2, layers=1, ff_width=32),
+        train=replace(compact.train, epochs=epochs, batch_size=128),
+    )
+
+
+def request(sim_dataset: Path, out: Path, kind: ModelKind = ModelKind.PATHNET_GRU, **kw: object) -> TrainRequest:
+    fields = {"kind": kind, "config": short(), "protocol": V1, "dataset": sim_dataset, "split": "default",
+              "out": out, "device": "cpu", **kw}  # fmt: skip
+    return TrainRequest(**fields)  # type: ignore[arg-type]
+
+
+def test_a_tiny_training_run_overfits_a_handful_of_windows(sim_dataset: Path) -> None:
+    ds = WindowDataset(open_dataset(sim_dataset), "default", "train", V1)
+    data = WindowTensors.of(ds).take(torch.linspace(0, len(ds) - 1, 6).long(), torch.device("cpu"))
+    torch.manual_seed(0)
+    config = load_config("compact")
+    model = Forecaster(ModelKind.PATHNET_GRU, config, InputSpec.of(V1)).train()
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses, traj = [], []
+    for _ in range(150):
+        terms = loss_terms(model, data, config.loss, train_pathnet=True)
+        loss = weighted_sum(terms, config.loss)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+        traj.append(terms["traj"].item())
+    assert losses[-1] < losses[0] / 10
+    assert traj[-1] < traj[0] / 10  # the soft-argmax path itself is learnt, not only the heatmap background
+
+
+@pytest.mark.parametrize("kind", [ModelKind.PATHNET_GRU, ModelKind.TR])
+def test_interrupted_training_resumes_to_identical_weights_and_predictions(
+    sim_dataset: Path, tmp_path: Path, kind: ModelKind
+) -> None:
+    straight = train_model(request(sim_dataset, tmp_path / "a.pt", kind), progress=False)
+
+    def stop_after_first(ckpt: Checkpoint) -> None:
+        if ckpt.epoch == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_model(request(sim_dataset, tmp_path / "b.pt", kind), progress=False, on_epoch=stop_after_first)
+    half = load_checkpoint(tmp_path / "b.pt")
+    assert half.epoch == 1 and half.training is not None and not half.complete
+    resumed = train_model(request(sim_dataset, tmp_path / "b.pt", kind, resume=True), progress=False)
+    assert resumed.epoch == 2 and resumed.training is None  # a finished run keeps no optimizer state
+    assert straight.weights.keys() == resumed.weights.keys()
+    assert all(torch.equal(straight.weights[k], resumed.weights[k]) for k in straight.weights)
+    assert [r["train_loss"] for r in straight.log] == [r["train_loss"] for r in resumed.log]
+
+    test = WindowDataset(open_dataset(sim_dataset), "default", "test", V1)
+    batch = test.batch(np.arange(len(test)), with_future=False)
+    a = forecast(build_model(load_checkpoint(tmp_path / "a.pt")), batch)
+    b = forecast(build_model(load_checkpoint(tmp_path / "b.pt")), batch)
+    assert a.shape == (len(test), 15, 18, 3) and np.array_equal(a, b)
+    assert straight.log[-1]["val_path_mm"] > 0 and straight.data["split"] == "default"
+    assert len(straight.data["sha256"]) == 64 and straight.protocol["sha256"] == V1.sha256
+
+
+def test_training_refuses_what_it_must_not_do(sim_dataset: Path, tmp_path: Path) -> None:
+    taken = tmp_path / "taken.pt"
+    taken.write_bytes(b"someone else's")
+    with pytest.raises(OutputExistsError, match="exists already"):
+        train_model(request(sim_dataset, taken), progress=False)
+    assert taken.read_bytes() == b"someone else's"
+    done = train_model(request(sim_dataset, tmp_path / "done.pt", config=short(1)), progress=False)
+    assert done.complete
+    with pytest.raises(ModelError, match=r"the run is complete \(1 epochs\)"):
+        train_model(request(sim_dataset, tmp_path / "done.pt", config=short(3), resume=True), progress=False)
+    with pytest.raises(ModelError, match="resume it with the same --model and --config"):
+        train_model(request(sim_dataset, tmp_path / "done.pt", ModelKind.TR, resume=True), progress=False)
+    with pytest.raises(ModelError, match="both the new model and the checkpoint must have a PathNet"):
+        train_model(request(sim_dataset, tmp_path / "x.pt", ModelKind.TR, pathnet_from=tmp_path / "done.pt"),
+                    progress=False)  # fmt: skip
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_pathnet_from_another_checkpoint_is_copied_and_stays_frozen(sim_dataset: Path, tmp_path: Path) -> None:
+    source = train_model(request(sim_dataset, tmp_path / "pg.pt", config=short(1)), progress=False)
+    ptr = train_model(request(sim_dataset, tmp_path / "ptr.pt", ModelKind.PATHNET_TR, config=short(1),
+                              pathnet_from=tmp_path / "pg.pt"), progress=False)  # fmt: skip
+    assert ptr.frozen == ("pathnet",) and ptr.data["pathnet_from"].endswith("pg.pt")
+    shared = [k for k in source.weights if k.startswith("pathnet.")]
+    assert shared and all(torch.equal(source.weights[k], ptr.weights[k]) for k in shared)
+    assert set(ptr.log[-1]["train_terms"]) == {"pose"}  # only the pose network trained
+
+
+def test_broken_checkpoints_fail_in_one_line(tmp_path: Path) -> None:
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ModelError, match="not a realim checkpoint"):
+        load_checkpoint(tmp_path / "junk.pt")
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(ModelError, match="field 'format' must be 'realim-checkpoint'"):
+        load_checkpoint(tmp_path / "other.pt")
+    torch.save({"format": "realim-checkpoint", "data": Path("x")}, tmp_path / "pickled.pt")
+    with pytest.raises(ModelError, match="never unpickles"):
+        load_checkpoint(tmp_path / "pickled.pt")
+    with pytest.raises(ModelError, match="checkpoint file is missing"):
+        load_checkpoint(tmp_path / "missing.pt")

@@ -1,0 +1,92 @@
+"""Small raw recordings made by the project's own simulator, shared by the sim and converter tests.
+
+Each is made once per test session (cached here, so test modules in several folders share it) under the
+session's temporary directory. Resolution is lowered (the rig scaled by RIG_SCALE, same field of view) where
+a test is about logic or accuracy rather than format fidelity; tests of the default rig's format read its
+profile, not a recording.
+"""
+
+from pathlib import Path
+from typing import Final
+
+import pytest
+from realim.converters.rig import RigProfile, load_rig, scaled_rig
+
+from realim.sim.keypoints import NOISE_FREE, KeypointModel
+from realim.sim.recording import RawConfig, synth_raw
+from realim.sim.synth import SynthConfig
+
+RIG_SCALE: Final = 0.25
+ACCURACY_SCALE: Final = 0.5
+SEQ: Final = "ha_f1_seq1"
+
+_CACHE: dict[str, Path] = {}
+
+
+def small_rig(scale: float = RIG_SCALE) -> RigProfile:
+    """The default rig at lower resolution."""
+    return scaled_rig(load_rig(), scale)
+
+
+# name -> (minutes, seed, rig scale, RawConfig fields)
+RECORDINGS: Final[dict[str, tuple[float, int, float, dict[str, object]]]] = {
+    # every container, default detector noise: format and reader tests
+    "formats": (0.1, 3, RIG_SCALE, {"formats": ("ros1", "ros2-sqlite3", "ros2-mcap", "mcap")}),
+    # every fault at once: dropped frames, clock offset and drift, LZ4 split bags with an unfinished last part,
+    # RVL depth, rtabmap killed before its clean shutdown
+    "faulty": (
+        0.1,
+        4,
+        RIG_SCALE,
+        {
+            "compression": "lz4",
+            "split_mb": 2.0,
+            "unindexed": True,
+            "drop_rate": 0.05,
+            "clock_offset_ms": 40.0,
+            "clock_drift_ppm": 100.0,
+            "rvl": True,
+            "unclean_shutdown": True,
+        },
+    ),
+    "bz2": (0.1, 5, RIG_SCALE, {"compression": "bz2"}),
+    # accuracy against truth, at half resolution
+    "noise_free": (0.15, 1, ACCURACY_SCALE, {"keypoints": NOISE_FREE}),
+    "noisy": (0.15, 2, ACCURACY_SCALE, {"keypoints": KeypointModel(), "clock_offset_ms": 25.0}),
+}
+
+
+def recording(factory: pytest.TempPathFactory, name: str) -> Path:
+    """The recording folder of one of RECORDINGS (made on first use in this session)."""
+    if name not in _CACHE:
+        minutes, seed, scale, fields = RECORDINGS[name]
+        out = factory.getbasetemp() / "raw" / name
+        config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=seed)
+        synth_raw(out, config, RawConfig(rig=small_rig(scale), **fields), progress=False)  # type: ignore[arg-type]
+        _CACHE[name] = out / SEQ
+    return _CACHE[name]
+
+
+def rig_of(name: str) -> RigProfile:
+    """The rig a recording was made with."""
+    return small_rig(RECORDINGS[name][2])
+
+
+def converted(factory: pytest.TempPathFactory, name: str, container: str = "ros1") -> Path:
+    """The canonical sequence converted from one container of a recording (made on first use)."""
+    from realim.converters.convert import ConvertOptions, convert_recording
+
+    key = f"{name}:{container}"
+    if key not in _CACHE:
+        rec = recording(factory, name)
+        inputs = {
+            "ros1": sorted([*rec.glob("*.bag"), *rec.glob("*.bag.active")]),
+            "ros2-sqlite3": [rec / f"{SEQ}_ros2_sqlite3"],
+            "ros2-mcap": [rec / f"{SEQ}_ros2_mcap"],
+            "mcap": [rec / f"{SEQ}.mcap"],
+        }[container]
+        out = factory.getbasetemp() / "converted" / name / container / SEQ
+        tolerant = any(p.name.endswith(".active") for p in inputs)
+        convert_recording(inputs, rec / f"{SEQ}.db", out, ConvertOptions(rig=rig_of(name), tolerant=tolerant))
+        _CACHE[key] = out
+    return _CACHE[key]

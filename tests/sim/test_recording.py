@@ -1,0 +1,154 @@
+"""The simulated rig's raw recordings: layout, topics, rates, clocks and faults, read back independently."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from raw_recordings import SEQ, recording, rig_of
+from realim.converters.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
+from rosbags.highlevel import AnyReader
+
+from realim.errors import SimError
+from realim.sequence import read_sequence
+from realim.sim.recording import RawConfig
+
+
+@pytest.fixture(scope="module")
+def formats(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return recording(tmp_path_factory, "formats")
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return recording(tmp_path_factory, "faulty")
+
+
+def read_all(paths: list[Path]) -> dict[str, list]:
+    out: dict[str, list] = {}
+    with AnyReader(paths) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, conn.msgtype, raw))
+    return out
+
+
+def test_layout_and_manifest(formats: Path) -> None:
+    names = sorted(p.name for p in formats.iterdir())
+    assert names == [
+        f"{SEQ}.db",
+        f"{SEQ}.mcap",
+        f"{SEQ}_2023-11-14-22-13-20.bag",
+        f"{SEQ}_ros2_mcap",
+        f"{SEQ}_ros2_sqlite3",
+        "recording.json",
+        "truth",
+    ]
+    manifest = json.loads((formats / "recording.json").read_text())
+    assert manifest["rig"] == rig_of("formats").name and manifest["rtabmap"]["clean_shutdown"]
+    assert {f["name"] for f in manifest["files"]} >= {f"{SEQ}.db", f"{SEQ}.mcap"}
+    truth = read_sequence(formats / "truth")
+    assert truth.meta.id == SEQ and truth.human.t[0] == manifest["start_s"]
+
+
+def test_topics_rates_and_messages_follow_the_rig(formats: Path) -> None:
+    rig = rig_of("formats")
+    msgs = read_all([formats / f"{SEQ}_2023-11-14-22-13-20.bag"])
+    expected = {
+        rig.rear.color.recorded_topic: rig.rear.rate_hz,
+        rig.rear.depth.recorded_topic: rig.rear.rate_hz,
+        rig.rear.depth.info_topic: rig.rear.rate_hz,
+        rig.front.color.recorded_topic: rig.front.rate_hz,
+        rig.front.imu_topic: rig.front.imu_rate_hz,
+        rig.keypoints.topic: rig.keypoints.rate_hz,
+        rig.odometry.topic: rig.odometry.rate_hz,
+        rig.visual_odometry.topic: rig.visual_odometry.rate_hz,
+    }
+    t = read_sequence(formats / "truth").robot.t
+    for topic, rate in expected.items():
+        assert abs(len(msgs[topic]) - rate * (t[-1] - t[0])) <= 1.5, topic
+    ts = typestore(RosVersion.ROS1)
+    info = ts.deserialize_ros1(msgs[rig.rear.depth.info_topic][0][2], "sensor_msgs/msg/CameraInfo")
+    assert (info.width, info.height, info.distortion_model) == (rig.rear.width, rig.rear.height, "plumb_bob")
+    assert np.allclose(info.D, rig.rear.intrinsics.distortion) and info.K[0] == rig.rear.intrinsics.fx
+    assert info.header.frame_id == "cam_rear_color_optical_frame"
+    imu = ts.deserialize_ros1(msgs[rig.front.imu_topic][0][2], "sensor_msgs/msg/Imu")
+    assert imu.orientation_covariance[0] == -1 and imu.orientation.w == 0  # realsense publishes no orientation
+    assert (
+        9.0 < np.linalg.norm([imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z]) < 10.6
+    )
+    depth = ts.deserialize_ros1(msgs[rig.rear.depth.recorded_topic][0][2], "sensor_msgs/msg/CompressedImage")
+    assert depth.format == "16UC1; compressedDepth png" and bytes(depth.data[12:16]) == b"\x89PNG"
+    statics = [ts.deserialize_ros1(raw, "tf2_msgs/msg/TFMessage") for _, _, raw in msgs["/tf_static"]]
+    parents = {}
+    for msg in statics:
+        for tr in msg.transforms:
+            parents.setdefault(tr.child_frame_id, []).append(tr.header.frame_id)
+    assert parents["cam_rear_link"] == ["base_link"]
+    assert sorted(parents["cam_rear_color_optical_frame"]) == [
+        "cam_rear_aligned_depth_to_color_frame",
+        "cam_rear_color_frame",
+    ]
+
+
+def test_keypoints_arrive_after_their_image_and_hide_low_confidence(formats: Path) -> None:
+    rig = rig_of("formats")
+    ts = typestore(RosVersion.ROS1)
+    msgs = read_all([formats / f"{SEQ}_2023-11-14-22-13-20.bag"])
+    late, zeroed, low = [], 0, 0
+    for t, msgtype, raw in msgs[rig.keypoints.topic]:
+        assert msgtype == KEYPOINTS_TYPE
+        kp = ts.deserialize_ros1(raw, msgtype)
+        stamp = kp.header.stamp.sec * 10**9 + kp.header.stamp.nanosec
+        late.append((t - stamp) * 1e-9)
+        people = np.asarray(kp.keypoints).reshape(-1, 17, 3)
+        low += int((people[..., 2] < 0.5).sum())
+        zeroed += int((people[people[..., 2] < 0.5][:, :2] == 0).all(axis=1).sum())
+    assert min(late) >= 0.04 and max(late) <= 0.09 + 0.01
+    assert low > 0 and zeroed == low  # ultralytics writes (0, 0) below 0.5
+
+
+def test_the_containers_hold_the_same_messages(formats: Path) -> None:
+    ros1 = read_all([formats / f"{SEQ}_2023-11-14-22-13-20.bag"])
+    for folder in (f"{SEQ}_ros2_sqlite3", f"{SEQ}_ros2_mcap"):
+        ros2 = read_all([formats / folder])
+        assert {k: len(v) for k, v in ros2.items()} == {k: len(v) for k, v in ros1.items()}
+        assert [t for t, _, _ in ros2["/yolov8/keypoints"]] == [t for t, _, _ in ros1["/yolov8/keypoints"]]
+    from mcap.reader import make_reader
+
+    with (formats / f"{SEQ}.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.header if hasattr(summary, "header") else True
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert counts == {k: len(v) for k, v in ros1.items()}
+    assert {s.encoding for s in summary.schemas.values()} == {"ros1msg"}
+
+
+def test_faults_are_in_the_files(faulty: Path) -> None:
+    rig = rig_of("faulty")
+    parts = sorted(faulty.glob("*.bag"))
+    active = sorted(faulty.glob("*.bag.active"))
+    assert len(parts) >= 2 and len(active) == 1 and active[0].name.endswith(f"_{len(parts)}.bag.active")
+    msgs = read_all(parts)
+    ts = typestore(RosVersion.ROS1)
+    first = read_all(parts[:1])
+    assert "/tf_static" in first and all("/tf_static" not in read_all([p]) for p in parts[1:])
+    seqs = [ts.deserialize_ros1(raw, m).header.seq for _, m, raw in msgs[rig.rear.depth.recorded_topic]]
+    assert sum(np.diff(seqs) - 1) > 0  # dropped frames leave seq gaps
+
+    # the rear camera's clock runs 40 ms ahead (+ drift) of the front's: compare stamps with receive times
+    def lag(topic: str) -> float:
+        stamps = [ts.deserialize_ros1(raw, m).header.stamp for _, m, raw in msgs[topic]]
+        return min(t - (s.sec * 10**9 + s.nanosec) for (t, _, _), s in zip(msgs[topic], stamps, strict=True)) * 1e-9
+
+    assert lag(rig.front.color.info_topic) - lag(rig.rear.depth.info_topic) == pytest.approx(0.040, abs=0.003)
+    with parts[0].open("rb") as f:
+        assert b"compression=lz4" in f.read(300_000)
+
+
+def test_bad_raw_options_are_one_line_errors() -> None:
+    with pytest.raises(SimError, match=r"--drop-rate 0\.9 is outside 0\.\.0\.5"):
+        RawConfig(drop_rate=0.9)
+    with pytest.raises(SimError, match="formats are ros1, ros2-sqlite3, ros2-mcap, mcap"):
+        RawConfig(formats=("ros3",))  # type: ignore[arg-type]
+    with pytest.raises(SimError, match="apply to ROS1 bags"):
+        RawConfig(formats=("mcap",), unindexed=True)  # type: ignore[arg-type]

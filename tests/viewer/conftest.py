@@ -1,0 +1,30 @@
+"""Fixtures of the viewer tests: baseline prediction files for `sim_dataset`, and a second, different dataset."""
+
+from pathlib import Path
+
+import pytest
+
+from realim.dataset import open_dataset
+from realim.models.baselines import predict_baseline
+from realim.prediction import write_prediction
+from realim.protocol import load_protocol
+from realim.sim.synth import SynthConfig, synth_canonical
+
+
+@pytest.fixture(scope="session")
+def baseline_files(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Constant-velocity and zero-velocity forecasts of `sim_dataset`'s default test set."""
+    folder = tmp_path_factory.mktemp("predictions")
+    ds, protocol = open_dataset(sim_dataset), load_protocol("realim-v1")
+    out = {}
+    for method in ("cv", "zero"):
+        out[method] = folder / f"{method}.npz"
+        write_prediction(out[method], predict_baseline(method, ds, "default", "test", protocol))
+    return out
+
+
+@pytest.fixture(scope="session")
+def other_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A smaller simulated dataset (one building, shorter sequences): its windows differ from `sim_dataset`'s."""
+    config = SynthConfig(buildings=1, sequences_per_building=2, minutes=0.3, seed=7, actors=1)
+    return synth_canonical(tmp_path_factory.mktemp("other") / "sim-other", config, progress=False)
