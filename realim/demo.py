@@ -1,59 +1,138 @@
-"""The README's main job, end to end on the embedded default: simulate, validate, summarise, predict, score."""
+"""The README's main job, end to end on the embedded default.
+
+Simulate the default dataset, validate and summarise it, forecast its test set with the baselines and the
+shipped reference model and score them, simulate one raw robot recording, convert it and check it against its
+truth, then name (or run) the viewer command that shows it all.
+"""
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from realim.dataset import open_dataset
+from realim.dataset import DatasetReader, open_dataset
 from realim.errors import FormatError
 from realim.info import format_summaries, summarize
 from realim.io import save_json
 from realim.models.baselines import predict_baseline
-from realim.prediction import write_prediction
-from realim.protocol import load_protocol
+from realim.prediction import Prediction, write_prediction
+from realim.protocol import Protocol, load_protocol
 from realim.score import format_table, score_file
+from realim.sim.recording import RawConfig
 from realim.sim.synth import SynthConfig, synth_canonical
 from realim.validate import validate_path
 
-DEMO_CONFIG = SynthConfig(buildings=5, sequences_per_building=2, minutes=1.0, seed=0)
-DEMO_BASELINES = ("cv", "kalman")
+Echo = Callable[[str], None]
 
 
-def run_demo(out: Path, *, echo: Callable[[str], None] = print) -> None:
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo makes.
+
+    Attributes:
+        dataset: the canonical dataset (the default is the one the shipped weights were trained on).
+        raw: the raw recording that is converted and checked against its truth.
+        recorder: how that recording is made (rig, containers, faults, detector noise).
+        baselines: numpy baselines scored beside the reference model.
+        reference: also forecast with the shipped PathNet+GRU weights (needs torch, the `models` extra).
+    """
+
+    dataset: SynthConfig = field(default_factory=SynthConfig)
+    raw: SynthConfig = field(default_factory=lambda: SynthConfig(buildings=1, sequences_per_building=1, minutes=0.5))
+    recorder: RawConfig = field(default_factory=RawConfig)
+    baselines: tuple[str, ...] = ("cv", "kalman")
+    reference: bool = True
+
+
+DEMO_CONFIG = DemoConfig()
+STEPS = 6
+
+
+def run_demo(out: Path, *, config: DemoConfig | None = None, echo: Echo = print) -> list[Path]:
     """Run every step of the demo into `out`, reusing what an earlier run left there.
+
+    Returns:
+        The prediction files written (or reused), for the viewer.
 
     Raises:
         FormatError: a dataset left at `out` by something else is invalid (it is never overwritten).
     """
+    config = config or DEMO_CONFIG
     dataset = out / "sim-im"
-    if dataset.exists():
-        problems = validate_path(dataset)
-        if problems:
-            msg = f"{dataset}: exists but is not a valid dataset ({problems[0]}); remove it or pass another --out"
-            raise FormatError(msg)
-        echo(f"[1/4] reusing the simulated dataset at {dataset}")
-    else:
-        echo(f"[1/4] simulating {DEMO_CONFIG.buildings} buildings x {DEMO_CONFIG.sequences_per_building} sequences "
-             f"x {DEMO_CONFIG.minutes:g} min into {dataset}")  # fmt: skip
-        synth_canonical(dataset, DEMO_CONFIG)
-    echo(f"[2/4] validating {dataset}")
-    problems = validate_path(dataset)
-    for problem in problems:
-        echo(f"  invalid: {problem}")
-    if problems:
-        msg = f"{dataset}: {len(problems)} problems"
-        raise FormatError(msg)
+    _simulate(dataset, config.dataset, echo)
+    echo(f"[2/{STEPS}] validating {dataset}")
+    _check_valid(dataset)
     echo("  valid: schemas, checksums and arrays of every sequence")
-    echo(f"[3/4] summary of {dataset}")
+    echo(f"[3/{STEPS}] summary of {dataset}")
     echo(format_summaries(summarize(dataset)))
-    protocol = load_protocol("realim-v1")
-    ds = open_dataset(dataset)
-    echo(f"[4/4] baselines on the default split's test set, protocol {protocol.name}")
-    for method in DEMO_BASELINES:
-        path, json_path = out / f"{method}.npz", out / f"{method}-score.json"
-        if not path.exists():
-            write_prediction(path, predict_baseline(method, ds, "default", "test", protocol))
-        result = score_file(path, ds, "default", "test", protocol)
-        if not json_path.exists():
-            save_json(json_path, result)
-        echo(format_table(result))
-        echo(f"  predictions {path}, scores {json_path}")
+    protocol, ds = load_protocol("realim-v1"), open_dataset(dataset)
+    echo(f"[4/{STEPS}] baselines and the reference model on the default split's test set, protocol {protocol.name}")
+    files = [_scored(out, method, ds, protocol, echo) for method in _methods(config, echo)]
+    echo(f"[5/{STEPS}] a raw robot recording (ROS bag + rtabmap database), converted and checked against truth")
+    _raw_roundtrip(out / "raw-check", config, echo)
+    return files
+
+
+def view_command(out: Path, files: list[Path]) -> str:
+    """The one command that opens the demo's dataset and forecasts in the browser."""
+    return " ".join(["realim view", str(out / "sim-im"), *(f"-p {f}" for f in files)])
+
+
+def _simulate(dataset: Path, config: SynthConfig, echo: Echo) -> None:
+    if dataset.exists():
+        _check_valid(dataset, hint="remove it or pass another --out")
+        echo(f"[1/{STEPS}] reusing the simulated dataset at {dataset}")
+        return
+    echo(f"[1/{STEPS}] simulating {config.buildings} buildings x {config.sequences_per_building} sequences "
+         f"x {config.minutes:g} min into {dataset}")  # fmt: skip
+    synth_canonical(dataset, config)
+
+
+def _check_valid(dataset: Path, hint: str = "") -> None:
+    problems = validate_path(dataset)
+    if problems:
+        msg = f"{dataset}: exists but is not a valid dataset ({problems[0]}){'; ' + hint if hint else ''}"
+        raise FormatError(msg)
+
+
+def _methods(config: DemoConfig, echo: Echo) -> list[str]:
+    methods = list(config.baselines)
+    if not config.reference:
+        return methods
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        echo("  reference model skipped: torch is not installed (pip install 'realim[models]')")
+        return methods
+    return [*methods, "pathnet-gru"]
+
+
+def _scored(out: Path, method: str, ds: DatasetReader, protocol: Protocol, echo: Echo) -> Path:
+    path, json_path = out / f"{method}.npz", out / f"{method}-score.json"
+    if not path.exists():
+        write_prediction(path, _predict(method, ds, protocol))
+    result = score_file(path, ds, "default", "test", protocol)
+    if not json_path.exists():
+        save_json(json_path, result)
+    echo(format_table(result))
+    echo(f"  predictions {path}, scores {json_path}")
+    return path
+
+
+def _predict(method: str, ds: DatasetReader, protocol: Protocol) -> Prediction:
+    if method != "pathnet-gru":
+        return predict_baseline(method, ds, "default", "test", protocol)
+    from realim.models.checkpoint import reference_checkpoint
+    from realim.models.predictor import predict_checkpoint
+
+    return predict_checkpoint(reference_checkpoint(), ds, "default", "test", protocol)
+
+
+def _raw_roundtrip(work: Path, config: DemoConfig, echo: Echo) -> None:
+    from realim.converters.accuracy import raw_roundtrip
+
+    for name, accuracy in raw_roundtrip(work, config.raw, config.recorder, progress=True).items():
+        a = accuracy.as_dict()
+        echo(f"  {name}: joints MPJPE {a['mpjpe_mm']:.1f} mm, root path {a['root_path_mm']:.1f} mm, robot position "
+             f"max {a['robot_position_max_mm']:.1f} mm, heading max {a['robot_heading_max_deg']:.2f} deg, occupied map "
+             f"cells within one cell {a['map_occupied_agreement']:.1%}")  # fmt: skip
+        echo(f"  recording {work / 'raw' / name}, converted sequence {work / 'converted' / name}")

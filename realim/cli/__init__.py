@@ -38,7 +38,7 @@ def cli() -> None:
     """realim: the Real-IM dataset toolkit, simulator (Sim-IM) and benchmark.
 
     \b
-    Start with:  realim demo            (simulate, validate and summarise a small dataset)
+    Start with:  realim demo            (simulate, convert, forecast, score; then view)
                  realim synth --help    (make simulated data)
     """
 

@@ -134,18 +134,19 @@ def synth(
         return
     from realim.converters.rig import load_rig
     from realim.sim.keypoints import KeypointModel
-    from realim.sim.recording import RawConfig, synth_raw
+    from realim.sim.recording import RawConfig, parse_formats, synth_raw
+    from realim.sim.rosout import Compression
 
     if motion_dir is not None:
         msg = "synth: --motion applies to --canonical only"
         raise SimError(msg)
     raw_config = RawConfig(
         rig=load_rig(rig),
-        formats=tuple(f.strip() for f in formats.split(",") if f.strip()),  # type: ignore[arg-type]
-        compression=compression,
+        formats=parse_formats(formats),
+        compression=Compression(compression),
         split_mb=split_mb,
         drop_rate=drop_rate,
-        clock_offset_ms=clock_offset_ms,  # type: ignore[arg-type]
+        clock_offset_ms=clock_offset_ms,
         clock_drift_ppm=clock_drift_ppm,
         unindexed=unindexed,
         unclean_shutdown=unclean_shutdown,
@@ -167,16 +168,27 @@ def synth(
     show_default=True,
     help="Folder for everything the demo writes; what an earlier run left there is reused.",
 )
-def demo(out: Path) -> None:
-    """The main job end to end on the embedded default: simulate, validate and summarise a 5-building dataset.
+@click.option("--view/--no-view", "serve", default=False, help="End by serving the viewer (Ctrl-C stops it).")
+def demo(out: Path, serve: bool) -> None:
+    """The main job end to end on the embedded default.
+
+    Simulates the default 5-building dataset, validates and summarises it, forecasts its test set with the
+    baselines and the shipped PathNet+GRU weights and scores them, simulates one raw robot recording, converts
+    it and checks it against its truth, then prints the viewer command (or runs it with --view).
 
     \b
     Example:
-        realim demo --out realim-demo
+        realim demo --out realim-demo --view
     """
-    from realim.demo import run_demo
+    from realim.demo import STEPS, run_demo, view_command
 
-    run_demo(out, echo=click.echo)
+    files = run_demo(out, echo=click.echo)
+    command = view_command(out, files)
+    click.echo(f"[{STEPS}/{STEPS}] to look at it all in the browser: {command}")
+    if serve:
+        from realim.viewer.app import ViewerConfig, run_viewer
+
+        run_viewer(ViewerConfig(path=out / "sim-im", predictions=tuple(files)), echo=click.echo)
 
 
 COMMANDS: list[click.Command] = [synth, demo]

@@ -25,14 +25,28 @@ def test_synth_bad_options_exit_2_without_output(tmp_path: Path) -> None:
 
 
 def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch) -> None:
+    from raw_recordings import small_rig
+
     from realim import demo
+    from realim.sim.recording import RawConfig
     from realim.sim.synth import SynthConfig
 
-    monkeypatch.setattr(demo, "DEMO_CONFIG", SynthConfig(buildings=2, sequences_per_building=1, minutes=0.2))
+    tiny = demo.DemoConfig(
+        dataset=SynthConfig(buildings=2, sequences_per_building=1, minutes=0.2),
+        raw=SynthConfig(buildings=1, sequences_per_building=1, minutes=0.1),
+        recorder=RawConfig(rig=small_rig()),
+    )
+    monkeypatch.setattr(demo, "DEMO_CONFIG", tiny)
     first = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
     assert first.exit_code == 0, first.output
     assert "valid: schemas, checksums and arrays" in first.output and "2 sequences, 2 buildings" in first.output
-    assert first.output.count("path (mm)") == 2 and (tmp_path / "kalman-score.json").is_file()
+    # the two baselines and the shipped reference model, each scored
+    assert first.output.count("path (mm)") == 3 and (tmp_path / "pathnet-gru-score.json").is_file()
+    assert "PathNet+GRU" in (tmp_path / "pathnet-gru-score.json").read_text()
+    assert "ha_f1_seq1: joints MPJPE" in first.output
+    assert validate_path(tmp_path / "raw-check" / "converted" / "ha_f1_seq1") == []
+    files = " ".join(f"-p {tmp_path / m}.npz" for m in ("cv", "kalman", "pathnet-gru"))
+    assert f"realim view {tmp_path / 'sim-im'} {files}" in first.output
     second = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
     assert second.exit_code == 0 and "reusing the simulated dataset" in second.output
     (tmp_path / "sim-im" / "ha_f1_seq1" / "human.npz").write_bytes(b"")

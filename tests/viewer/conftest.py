@@ -1,5 +1,8 @@
-"""Fixtures of the viewer tests: baseline prediction files for `sim_dataset`, and a second, different dataset."""
+"""Fixtures of the viewer tests: baseline prediction files for `sim_dataset`, its test sequence, a second, different
+dataset, and free ports."""
 
+import socket
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -28,3 +31,21 @@ def other_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A smaller simulated dataset (one building, shorter sequences): its windows differ from `sim_dataset`'s."""
     config = SynthConfig(buildings=1, sequences_per_building=2, minutes=0.3, seed=7, actors=1)
     return synth_canonical(tmp_path_factory.mktemp("other") / "sim-other", config, progress=False)
+
+
+@pytest.fixture(scope="module")
+def test_sequence(sim_dataset: Path) -> str:
+    """The sequence of the default split's test set (the one the prediction files forecast)."""
+    return open_dataset(sim_dataset).split("default").sets["test"][0]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def free_port() -> Callable[[], int]:
+    """A function that returns a port nothing listens on now (the OS picks it)."""
+    return _free_port

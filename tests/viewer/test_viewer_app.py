@@ -25,7 +25,7 @@ Opener = Callable[..., ViewerApp]
 
 
 @pytest.fixture
-def open_app() -> Iterator[Opener]:
+def open_app(free_port: Callable[[], int]) -> Iterator[Opener]:
     """Open viewers on free ports; every one is stopped afterwards."""
     apps: list[ViewerApp] = []
 
@@ -37,18 +37,6 @@ def open_app() -> Iterator[Opener]:
     yield opener
     for app in apps:
         app.stop()
-
-
-@pytest.fixture(scope="module")
-def test_sequence(sim_dataset: Path) -> str:
-    """The sequence of the default split's test set (the one the prediction files forecast)."""
-    return open_dataset(sim_dataset).split("default").sets["test"][0]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def points(message_props: dict[str, Any], key: str = "points") -> np.ndarray:

@@ -1,8 +1,7 @@
 """What a real browser (headless Chromium, software WebGL) shows: the scene, not a blank page. One browser for
 the module; each page is captured until it shows what it should (a few seconds each)."""
 
-import socket
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
@@ -11,7 +10,6 @@ import pytest
 from click.testing import CliRunner
 
 from realim.cli import cli
-from realim.dataset import open_dataset
 from realim.maps import OccupancyGrid
 from realim.sequence import SequenceReader
 from realim.viewer.app import ViewerConfig, open_viewer
@@ -32,17 +30,6 @@ TOAST = (210, 320)  # Chromium's "software WebGL" notice (and its shadow) covers
 def page() -> Iterator[Page]:
     with chromium(width=WIDTH, height=HEIGHT) as tab:
         yield tab
-
-
-@pytest.fixture(scope="module")
-def test_sequence(sim_dataset: Path) -> str:
-    return open_dataset(sim_dataset).split("default").sets["test"][0]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def rgb_of(png: Path) -> np.ndarray:
@@ -68,7 +55,12 @@ def cloud_share(scene: np.ndarray, colors: np.ndarray) -> float:
 
 
 def test_the_live_viewer_shows_cloud_map_skeleton_and_forecast(
-    page: Page, sim_dataset: Path, test_sequence: str, baseline_files: dict[str, Path], tmp_path: Path
+    page: Page,
+    sim_dataset: Path,
+    test_sequence: str,
+    baseline_files: dict[str, Path],
+    free_port: Callable[[], int],
+    tmp_path: Path,
 ) -> None:
     colors = SequenceReader(sim_dataset / test_sequence).cloud.colors
 
@@ -105,7 +97,9 @@ def map_view(png: Path) -> np.ndarray:
     return rgb_of(png)[TOAST[0] :, TOAST[1] : PANEL_X]
 
 
-def test_the_ground_texture_lies_north_up_in_the_browser(page: Page, tmp_path: Path) -> None:
+def test_the_ground_texture_lies_north_up_in_the_browser(
+    page: Page, free_port: Callable[[], int], tmp_path: Path
+) -> None:
     """A top view with +y up on screen: grid row 0 (smallest y) must be at the bottom, column 0 on the left."""
     data = np.zeros((40, 60), dtype=np.int8)
     data[:10, :15] = 100  # the corner at smallest x and smallest y
