@@ -5,6 +5,7 @@ shipped reference model and score them, simulate one raw robot recording, conver
 truth, then name (or run) the viewer command that shows it all.
 """
 
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,9 +99,7 @@ def _methods(config: DemoConfig, echo: Echo) -> list[str]:
     methods = list(config.baselines)
     if not config.reference:
         return methods
-    try:
-        import torch  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("torch") is None:  # only realim.models imports torch
         echo("  reference model skipped: torch is not installed (pip install 'realim[models]')")
         return methods
     return [*methods, "pathnet-gru"]
