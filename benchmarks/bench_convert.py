@@ -53,9 +53,21 @@ def iterate_all(bags: list[Path]) -> int:
         return sum(1 for _ in rec.messages(rec.topics))
 
 
-def convert_command(inputs: list[str], out: Path, extra: list[str]) -> tuple[float, float]:
-    """Run `realim convert` in a fresh process: (wall seconds, peak resident MB of that process)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+def iterate_decoded(bags: list[Path]) -> int:
+    """Read and deserialise every message once (what `rosbag`'s read_messages gives a user)."""
+    with Recording(bags) as rec:
+        return sum(1 for m in rec.messages(rec.topics) if rec.deserialize(m) is not None)
+
+
+def cpu_s(who: int) -> float:
+    """User + system CPU seconds of this process (RUSAGE_SELF) or its finished children (RUSAGE_CHILDREN)."""
+    usage = resource.getrusage(who)
+    return usage.ru_utime + usage.ru_stime
+
+
+def convert_command(inputs: list[str], out: Path, extra: list[str]) -> tuple[float, float, float]:
+    """Run `realim convert` in a fresh process: (wall s, its CPU s, peak resident MB of any child so far)."""
+    cpu0 = cpu_s(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(
         [sys.executable, "-m", "realim", "convert", *inputs, "-o", str(out), "--quiet", *extra],
@@ -63,8 +75,8 @@ def convert_command(inputs: list[str], out: Path, extra: list[str]) -> tuple[flo
         capture_output=True,
     )
     wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # max over children so far, kB
-    return wall, max(peak, before) / 1024.0
+    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # the largest child's peak so far
+    return wall, cpu_s(resource.RUSAGE_CHILDREN) - cpu0, peak_kb / 1024.0
 
 
 def main() -> None:
@@ -79,14 +91,19 @@ def main() -> None:
     size_gb = sum(b.stat().st_size for b in bags) / 1e9
     duration = float(json.loads((rec / "recording.json").read_text())["duration_s"])
     iterate_all(bags)  # warm the page cache, as the conversions below find it
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
+        cpu0 = cpu_s(resource.RUSAGE_SELF)
         iterate_s, count = median_time(lambda: iterate_all(bags), args.repeats)
-        runs, peaks = [], []
+        iterate_cpu = (cpu_s(resource.RUSAGE_SELF) - cpu0) / args.repeats
+        decoded_s, _ = median_time(lambda: iterate_decoded(bags), args.repeats)
+        runs, cpus, peaks = [], [], []
         for k in range(args.repeats):
-            wall, peak = convert_command([*map(str, bags), "--rtabmap", str(db)], Path(tmp) / f"c{k}", [])
+            wall, cpu, peak = convert_command([*map(str, bags), "--rtabmap", str(db)], Path(tmp) / f"c{k}", [])
             runs.append(wall)
+            cpus.append(cpu)
             peaks.append(peak)
-        convert_s = statistics.median(runs)
+        convert_s, convert_cpu = statistics.median(runs), statistics.median(cpus)
         accuracy = compare_folders(Path(tmp) / "c0", rec / "truth")
         jobs_dir = Path(tmp) / "jobs"
         jobs_dir.mkdir()
@@ -94,10 +111,10 @@ def main() -> None:
             (jobs_dir / name).mkdir()
             for p in [*bags, db]:
                 (jobs_dir / name / p.name).symlink_to(p)
-        one, _ = convert_command(
+        one, _, _ = convert_command(
             [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")], Path(tmp) / "j1", ["--jobs", "1"]
         )
-        two, _ = convert_command(
+        two, _, _ = convert_command(
             [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")], Path(tmp) / "j2", ["--jobs", "2"]
         )
         shutil.rmtree(jobs_dir)
@@ -105,9 +122,13 @@ def main() -> None:
         f"convert of {duration:.0f} s of raw recording ({size_gb:.2f} GB of bags, {count} messages), 2 cores, "
         f"median of {args.repeats}:"
     )
-    print(f"  iterate every message      {iterate_s:7.2f} s")
+    print(f"  load average at the start  {load:7.2f}     (other processes on the 2 cores)")
+    print(f"  iterate every message      {iterate_s:7.2f} s   ({iterate_cpu:.2f} CPU s)")
+    print(f"  iterate + deserialise      {decoded_s:7.2f} s")
     print(f"  realim convert (command)   {convert_s:7.2f} s   = {duration / convert_s:5.1f}x real time (budget >= 10x)")
+    print(f"  convert CPU (user+sys)     {convert_cpu:7.2f} s   (>= {convert_cpu / 2:.1f} s wall on 2 cores)")
     print(f"  convert / iterate          {convert_s / iterate_s:7.2f}     (budget <= 3)")
+    print(f"  convert / iterate+decode   {convert_s / decoded_s:7.2f}")
     print(f"  peak memory (RSS)          {max(peaks):7.0f} MB  (budget < 2048 MB)")
     print(f"  2 recordings, --jobs 1     {one:7.2f} s")
     print(f"  2 recordings, --jobs 2     {two:7.2f} s")

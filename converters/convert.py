@@ -10,7 +10,6 @@ with a conversion report. docs/convert.md is the user guide.
 """
 
 import dataclasses
-import hashlib
 import shutil
 import threading
 import uuid
@@ -54,16 +53,18 @@ from tqdm import tqdm
 from realim.camera import PinholeCamera
 from realim.errors import ConvertError
 from realim.geometry import interpolate_poses
-from realim.io import refuse_existing
+from realim.io import refuse_existing, sha256_file
 from realim.sequence import HumanTrack, PointCloud, PoseSource, RobotTrack, Sequence, SequenceMeta, write_sequence
 from realim.skeleton import ROOT, Joint
-from realim.typing import NDArrayF32, NDArrayF64
+from realim.typing import NDArrayF32, NDArrayU8
 
 IMAGE: Final = "sensor_msgs/msg/Image"
 COMPRESSED: Final = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO: Final = "sensor_msgs/msg/CameraInfo"
 ODOMETRY: Final = "nav_msgs/msg/Odometry"
 _MAX_IN_FLIGHT: Final = 16  # decoded depth frames waiting at most: bounds memory
+# A header's frame_id and what follows start at byte 12 in ROS 1 (seq, stamp) and in CDR (encapsulation, stamp).
+_AFTER_STAMP: Final = 12
 
 
 @dataclass(frozen=True)
@@ -129,12 +130,8 @@ def _hash_inputs(paths: list[Path], out: dict[str, dict[str, Any]]) -> None:
     for path in paths:
         files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
         for f in files:
-            h = hashlib.sha256()
-            with f.open("rb") as stream:
-                while block := stream.read(1 << 22):
-                    h.update(block)
             name = f.relative_to(path.parent).as_posix()
-            out[name] = {"name": name, "sha256": h.hexdigest(), "bytes": f.stat().st_size}
+            out[name] = {"name": name, "sha256": sha256_file(f, chunk=1 << 22), "bytes": f.stat().st_size}
 
 
 class _Converter:
@@ -148,7 +145,7 @@ class _Converter:
         self.frames: list[_KeypointFrame] = []
         self.cameras: list[PinholeCamera] = []
         self.camera_frame_id = ""
-        self.odometry: list[tuple[int, NDArrayF64]] = []
+        self.odometry: list[tuple[int, tuple[float, ...]]] = []  # (stamp_ns, x y z qx qy qz qw)
         self.odom_child = ""
         self.tree = StaticTree()
         self.depth_matches = 0
@@ -227,6 +224,7 @@ class _Converter:
         pool = ThreadPoolExecutor(max(1, self.o.threads))
         in_flight: deque[Future[NDArrayF32]] = deque()
         every = max(1, round(self.rig.rear.rate_hz / self.rig.keypoints.rate_hz))
+        last_info = b""
 
         def submit(frame: _KeypointFrame, depth: Message) -> None:
             nonlocal radius
@@ -264,15 +262,16 @@ class _Converter:
                         if frame.person:
                             waiting.append(frame)
                     elif kind == "color" and self.o.detector is not None and m.seq % every == 0:
-                        frame = self._detector_frame(rec, m)
+                        frame = self._detector_frame(rec, m, self.o.detector)
                         if frame.person:
                             waiting.append(frame)
-                    elif kind == "info":
+                    elif kind == "info" and m.data[_AFTER_STAMP:] != last_info:
+                        last_info = m.data[_AFTER_STAMP:]  # the same model as the last message is not decoded again
                         self._camera(rec.deserialize(m))
                     elif kind == "odometry":
                         odo = rec.deserialize(m)
                         self.odom_child = str(odo.child_frame_id).lstrip("/")
-                        self.odometry.append((m.stamp_ns, odo))
+                        self.odometry.append((m.stamp_ns, _pose_of(odo.pose.pose)))
                     elif kind == "tf_static":
                         self.tree.add_message(rec.deserialize(m))
                     bar.update()
@@ -319,21 +318,8 @@ class _Converter:
             scores = np.ones(n, np.float32)
         return self._add_frame(m.stamp_ns, kp[: n * 51].reshape(n, 17, 3), scores)
 
-    def _detector_frame(self, rec: Recording, m: Message) -> _KeypointFrame:
-        assert self.o.detector is not None
-        msg = rec.deserialize(m)
-        if m.msgtype == IMAGE:
-            rgb = np.frombuffer(msg.data, np.uint8).reshape(int(msg.height), int(msg.step))[:, : 3 * int(msg.width)]
-            rgb = rgb.reshape(int(msg.height), int(msg.width), 3)
-            if str(msg.encoding) == "bgr8":
-                rgb = rgb[..., ::-1]
-        else:
-            bgr = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
-            if bgr is None:
-                msg_ = f"{m.topic}: a colour image does not decode"
-                raise ConvertError(msg_)
-            rgb = bgr[..., ::-1]
-        people, scores = self.o.detector.detect(np.ascontiguousarray(rgb))
+    def _detector_frame(self, rec: Recording, m: Message, detector: KeypointDetector) -> _KeypointFrame:
+        people, scores = detector.detect(_rgb_of(rec.deserialize(m), m))
         return self._add_frame(
             m.stamp_ns, np.asarray(people, np.float32).reshape(-1, 17, 3), np.asarray(scores, np.float32)
         )
@@ -363,20 +349,8 @@ class _Converter:
             )
         stamps = np.array([s for s, _ in self.odometry], dtype=np.int64)
         keep = np.concatenate([[True], np.diff(stamps) > 0])  # strictly increasing stamps
-        msgs = [o for (_, o), k in zip(self.odometry, keep, strict=True) if k]
-        xyz = np.array([[o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z] for o in msgs])
-        quat = np.array(
-            [
-                [
-                    o.pose.pose.orientation.x,
-                    o.pose.pose.orientation.y,
-                    o.pose.pose.orientation.z,
-                    o.pose.pose.orientation.w,
-                ]
-                for o in msgs
-            ]
-        )
-        T_odom_base = transforms_from_quaternions(xyz, quat, self.topics["odometry"])
+        pose = np.array([p for _, p in self.odometry], dtype=np.float64)[keep]
+        T_odom_base = transforms_from_quaternions(pose[:, :3], pose[:, 3:], self.topics["odometry"])
         odom_t = stamps[keep] * 1e-9
         nodes = db.nodes()
         if nodes.ids.size == 0:
@@ -588,6 +562,32 @@ class _Converter:
         )
         seq = Sequence(meta=meta, human=human, robot=robot, grid=grid, cloud=cloud)
         return _write(seq, self.out, force=self.o.force)
+
+
+def _pose_of(pose: Any) -> tuple[float, ...]:
+    """A geometry_msgs/Pose as (x, y, z, qx, qy, qz, qw)."""
+    p, q = pose.position, pose.orientation
+    return float(p.x), float(p.y), float(p.z), float(q.x), float(q.y), float(q.z), float(q.w)
+
+
+def _rgb_of(msg: Any, m: Message) -> NDArrayU8:
+    """(H, W, 3) RGB of a decoded sensor_msgs/Image (rgb8/bgr8) or CompressedImage.
+
+    Raises:
+        ConvertError: a raw image in another encoding, or a compressed image that does not decode.
+    """
+    if m.msgtype == IMAGE:
+        if str(msg.encoding) not in {"rgb8", "bgr8"}:
+            text = f"{m.topic}: colour image encoding '{msg.encoding}' is not supported; detectors read rgb8, bgr8"
+            raise ConvertError(text)
+        rows = np.frombuffer(msg.data, np.uint8).reshape(int(msg.height), int(msg.step))
+        pixels = rows[:, : 3 * int(msg.width)].reshape(int(msg.height), int(msg.width), 3)
+        return np.ascontiguousarray(pixels[..., ::-1] if str(msg.encoding) == "bgr8" else pixels)
+    bgr = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        text = f"{m.topic}: a colour image at stamp {m.stamp_ns} ns does not decode; the recording is corrupt"
+        raise ConvertError(text)
+    return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
 
 
 def _spread(values: np.ndarray) -> dict[str, float]:

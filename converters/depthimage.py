@@ -23,7 +23,7 @@ IMAGE: Final = "sensor_msgs/msg/Image"
 _FILTER_NONE, _FILTER_UP = 0, 2
 
 
-def png16_pixels(png: bytes, rows: NDArrayInt, cols: NDArrayInt) -> np.ndarray | None:
+def png16_pixels(png: bytes | memoryview, rows: NDArrayInt, cols: NDArrayInt) -> np.ndarray | None:
     """Values of some pixels of a 16-bit grey PNG, inflating only what they need.
 
     Args:
@@ -35,10 +35,11 @@ def png16_pixels(png: bytes, rows: NDArrayInt, cols: NDArrayInt) -> np.ndarray |
         (K,) uint16 values, or None when the PNG is not a plain 16-bit grey image with None/Up row filters
         (the caller then decodes it whole).
     """
+    png = memoryview(png)  # slices below are views: the 0.5-2 MB payload is copied once, into the inflater
     pos, idat, header = 8, [], None
     while pos + 8 <= len(png):
         (length,) = struct.unpack_from(">I", png, pos)
-        kind = png[pos + 4 : pos + 8]
+        kind = bytes(png[pos + 4 : pos + 8])
         if kind == b"IHDR":
             header = struct.unpack_from(">IIBBBBB", png, pos + 8)
         elif kind == b"IDAT":
@@ -51,8 +52,9 @@ def png16_pixels(png: bytes, rows: NDArrayInt, cols: NDArrayInt) -> np.ndarray |
     width = header[0]
     stride = 1 + 2 * width
     last = int(rows.max()) + 1
-    try:
-        raw = zlib.decompressobj().decompress(b"".join(idat), last * stride)
+    try:  # raw deflate after the 2-byte zlib header: the Adler-32 of a stream read only in part is never checked
+        stream = idat[0] if len(idat) == 1 else memoryview(b"".join(idat))
+        raw = zlib.decompressobj(-zlib.MAX_WBITS).decompress(stream[2:], last * stride)
     except zlib.error:
         return None
     if len(raw) < last * stride:
@@ -73,7 +75,7 @@ def png16_pixels(png: bytes, rows: NDArrayInt, cols: NDArrayInt) -> np.ndarray |
     return (hi << 8) | lo  # PNG stores 16-bit samples big-endian
 
 
-def _decode(msg: Any, msgtype: str) -> tuple[np.ndarray, float, bytes | None]:
+def _decode(msg: Any, msgtype: str) -> tuple[np.ndarray, float, memoryview | None]:
     """(image or None, unit in metres, the 16-bit PNG bytes when the whole image is not decoded yet)."""
     if msgtype == IMAGE:
         enc = str(msg.encoding)
@@ -91,7 +93,7 @@ def _decode(msg: Any, msgtype: str) -> tuple[np.ndarray, float, bytes | None]:
         msg_ = f"depth CompressedImage format '{fmt}' is not PNG or compressedDepth PNG; realim reads those"
         raise ConvertError(msg_)
     if not (fmt.startswith("32FC1") and start == 12):
-        return np.zeros((0, 0), np.uint16), 0.001, bytes(data[start:])
+        return np.zeros((0, 0), np.uint16), 0.001, data[start:].data
     img = cv2.imdecode(data[start:], cv2.IMREAD_UNCHANGED)
     if img is None or img.dtype != np.uint16:
         msg_ = f"depth image ({fmt}) does not decode to 16-bit"

@@ -213,7 +213,9 @@ class VoxelGrid:
         keys, inverse = np.unique(np.concatenate([self.keys, key]), return_inverse=True)
         values = np.concatenate([self.sums, values])
         self.sums = np.stack([np.bincount(inverse, values[:, k], keys.size) for k in range(6)], axis=1)
-        self.counts = np.bincount(inverse, np.concatenate([self.counts, np.ones(len(key))]), keys.size)
+        # with weights, bincount sums them as float64 (numpy's stubs say intp)
+        counts = np.bincount(inverse, np.concatenate([self.counts, np.ones(len(key))]), keys.size)
+        self.counts = counts.astype(np.float64, copy=False)
         self.keys = keys
 
     def cloud(self, min_points: int) -> PointCloud:

@@ -29,7 +29,8 @@ def inspect_bag(path: Path, *, tolerant: bool = False) -> dict[str, Any]:
     stamps: dict[str, list[int]] = defaultdict(list)
     seqs: dict[str, list[int]] = defaultdict(list)
     with Recording([path], tolerant=tolerant) as rec:
-        first_bag = last_bag = None
+        first_bag: int | None = None
+        last_bag = 0
         for m in rec.messages(rec.topics):
             stamps[m.topic].append(m.stamp_ns)
             seqs[m.topic].append(m.seq)
@@ -39,7 +40,7 @@ def inspect_bag(path: Path, *, tolerant: bool = False) -> dict[str, Any]:
         for name, info in sorted(rec.topics.items()):
             s = np.array(stamps.get(name, []), dtype=np.int64)
             q = np.array(seqs.get(name, []), dtype=np.int64)
-            dt = np.diff(np.sort(s)) * 1e-9
+            dt = np.diff(np.sort(s)).astype(np.float64) * 1e-9
             period = float(np.median(dt)) if dt.size else 0.0
             entry: dict[str, Any] = {"type": info.msgtype, "messages": int(s.size)}
             if s.size:

@@ -220,9 +220,12 @@ class RigProfile:
 
 
 def _camera(name: str, d: dict[str, Any]) -> CameraSpec:
+    """A camera from its schema-checked profile entry (so the arrays have their lengths)."""
     k = d["intrinsics"]
     m = d["mount"]
     imu = d.get("imu")
+    k1, k2, p1, p2, k3 = (float(v) for v in k["distortion"])
+    x, y, z = (float(v) for v in m["xyz_m"])
     return CameraSpec(
         name=name,
         role=CameraRole(d["role"]),
@@ -231,18 +234,11 @@ def _camera(name: str, d: dict[str, Any]) -> CameraSpec:
         width=int(d["width"]),
         height=int(d["height"]),
         rate_hz=float(d["rate_hz"]),
-        intrinsics=Intrinsics(
-            float(k["fx"]), float(k["fy"]), float(k["cx"]), float(k["cy"]), tuple(float(v) for v in k["distortion"])
-        ),  # type: ignore[arg-type]
+        intrinsics=Intrinsics(float(k["fx"]), float(k["fy"]), float(k["cx"]), float(k["cy"]), (k1, k2, p1, p2, k3)),
         color=Stream(d["color"]["topic"], d["color"]["info_topic"], Transport(d["color"]["transport"])),
         depth=Stream(d["depth"]["topic"], d["depth"]["info_topic"], Transport(d["depth"]["transport"])),
         depth_max_m=float(d["depth"]["max_m"]),
-        mount=Mount(
-            tuple(float(v) for v in m["xyz_m"]),
-            float(m["yaw_deg"]),
-            float(m["tilt_up_deg"]),  # type: ignore[arg-type]
-            float(m["roll_deg"]),
-        ),
+        mount=Mount((x, y, z), float(m["yaw_deg"]), float(m["tilt_up_deg"]), float(m["roll_deg"])),
         imu_topic=imu["topic"] if imu else None,
         imu_rate_hz=float(imu["rate_hz"]) if imu else 0.0,
     )

@@ -106,8 +106,10 @@ def camera_from_info(info: Any, where: str) -> PinholeCamera:
     if K.size != 9 or K[0] <= 0 or K[4] <= 0:
         msg = f"{where}: camera_info has no valid intrinsic matrix K ({K.tolist()})"
         raise ConvertError(msg)
-    dist = tuple(float(v) for v in np.pad(D[:5], (0, max(0, 5 - D.size))))
-    return PinholeCamera(int(info.width), int(info.height), float(K[0]), float(K[4]), float(K[2]), float(K[5]), dist)  # type: ignore[arg-type]
+    k1, k2, p1, p2, k3 = (float(v) for v in np.pad(D[:5], (0, max(0, 5 - D.size))))
+    return PinholeCamera(
+        int(info.width), int(info.height), float(K[0]), float(K[4]), float(K[2]), float(K[5]), (k1, k2, p1, p2, k3)
+    )
 
 
 def transforms_from_quaternions(xyz: np.ndarray, quat_xyzw: np.ndarray, where: str) -> np.ndarray:

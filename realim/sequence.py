@@ -11,6 +11,7 @@ import numpy as np
 from realim import __version__
 from realim.errors import FormatError
 from realim.io import atomic_dir, read_json, read_npz, sha256_file, write_json, write_npz
+from realim.keyframes import KEYFRAMES_DIR, Camera, Keyframe, find_keyframes
 from realim.maps import OccupancyGrid, read_map, write_map
 from realim.skeleton import JOINT_NAMES, LAYOUT_NAME, NUM_JOINTS, ROOT
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayU8
@@ -154,6 +155,7 @@ class Sequence:
     robot: RobotTrack
     grid: OccupancyGrid
     cloud: PointCloud
+    keyframes: tuple[Keyframe, ...] = ()
 
 
 def _rate_hz(t: NDArrayF64) -> float:
@@ -323,9 +325,12 @@ def write_sequence_files(seq: Sequence, folder: Path) -> dict[str, Any]:
     )
     write_map(seq.grid, folder / MAP_YAML, image_name=MAP_PGM)
     write_cloud(folder / CLOUD_FILE, seq.cloud)
-    files = {
-        name: {"sha256": sha256_file(folder / name), "bytes": (folder / name).stat().st_size} for name in DATA_FILES
-    }
+    if seq.keyframes:
+        (folder / KEYFRAMES_DIR).mkdir()
+    for keyframe in seq.keyframes:
+        (folder / keyframe.name).write_bytes(keyframe.jpeg)
+    names = [*DATA_FILES, *(k.name for k in seq.keyframes)]
+    files = {name: {"sha256": sha256_file(folder / name), "bytes": (folder / name).stat().st_size} for name in names}
     manifest = manifest_of(seq, files)
     write_json(folder / MANIFEST, manifest)
     return manifest
@@ -429,9 +434,28 @@ class SequenceReader:
         """The environment point cloud."""
         return read_cloud(self.path / CLOUD_FILE)
 
+    @cached_property
+    def keyframes(self) -> tuple[Keyframe, ...]:
+        """The keyframe images of the `keyframes/` folder, by camera, then in time order (none if absent)."""
+        found = find_keyframes(self.path)
+        return tuple(
+            _read_keyframe(path, float(t), camera)
+            for camera, frames in sorted(found.items())
+            for t, path in zip(frames.stamps, frames.paths, strict=True)
+        )
+
     def load(self) -> Sequence:
         """Every part in memory."""
-        return Sequence(meta=self.meta, human=self.human, robot=self.robot, grid=self.grid, cloud=self.cloud)
+        return Sequence(meta=self.meta, human=self.human, robot=self.robot, grid=self.grid, cloud=self.cloud,
+                        keyframes=self.keyframes)  # fmt: skip
+
+
+def _read_keyframe(path: Path, stamp_s: float, camera: Camera) -> Keyframe:
+    try:
+        return Keyframe(stamp_s=stamp_s, camera=camera, jpeg=path.read_bytes())
+    except FormatError as err:
+        msg = f"{path}: {err}"
+        raise FormatError(msg) from err
 
 
 def read_sequence(path: Path) -> Sequence:

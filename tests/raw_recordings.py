@@ -90,3 +90,17 @@ def converted(factory: pytest.TempPathFactory, name: str, container: str = "ros1
         convert_recording(inputs, rec / f"{SEQ}.db", out, ConvertOptions(rig=rig_of(name), tolerant=tolerant))
         _CACHE[key] = out
     return _CACHE[key]
+
+
+def empty_bag(path: Path, rig: RigProfile) -> Path:
+    """A ROS1 bag with the rig's keypoint and rear depth connections but no messages (a recorder stopped at once)."""
+    from realim.converters.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
+    from rosbags.rosbag1 import Writer
+
+    with Writer(path) as w:
+        for topic, msgtype in (
+            (rig.keypoints.topic, KEYPOINTS_TYPE),
+            (rig.rear.depth.recorded_topic, "sensor_msgs/msg/CompressedImage"),
+        ):
+            w.add_connection(topic, msgtype, typestore=typestore(RosVersion.ROS1))
+    return path

@@ -1,11 +1,14 @@
 import json
+from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from realim.dataset import open_dataset
 from realim.errors import FormatError, OutputExistsError
+from realim.keyframes import Camera, Keyframe, read_jpeg
 from realim.sequence import SequenceReader, read_sequence, write_sequence
 from realim.validate import validate_sequence
 
@@ -47,13 +50,44 @@ def test_path_only_sequence_is_valid(sim_dataset: Path, tmp_path: Path) -> None:
     joints[:, 17] = seq.human.joints_map[:, 17]
     conf = np.zeros_like(seq.human.conf)
     conf[:, 17] = 1.0
-    from dataclasses import replace
-
     path_only = replace(seq, meta=replace(seq.meta, joints_present=(17,)),
                         human=replace(seq.human, joints_map=joints, conf=conf))  # fmt: skip
     out = write_sequence(path_only, tmp_path / "path-only")
     assert validate_sequence(out) == []
     assert SequenceReader(out).meta.joints_present == (17,)
+
+
+def jpeg(rgb: tuple[int, int, int]) -> bytes:
+    ok, data = cv2.imencode(".jpg", np.full((24, 32, 3), rgb[::-1], dtype=np.uint8))
+    assert ok
+    return data.tobytes()
+
+
+def test_keyframes_are_stored_checksummed_and_read_back(sim_dataset: Path, tmp_path: Path) -> None:
+    seq = read_sequence(first_sequence(sim_dataset))
+    t0 = float(seq.human.t[0])
+    frames = (Keyframe(t0 + 1.25, Camera.REAR, jpeg((200, 0, 0))), Keyframe(t0 + 0.5, Camera.FRONT, jpeg((0, 0, 200))))
+    out = write_sequence(replace(seq, keyframes=frames), tmp_path / "kf")
+    assert validate_sequence(out) == []
+    back = SequenceReader(out).keyframes
+    assert [(k.camera, k.jpeg) for k in back] == [(Camera.FRONT, frames[1].jpeg), (Camera.REAR, frames[0].jpeg)]
+    assert abs(back[1].stamp_s - (t0 + 1.25)) < 1e-6  # integer-nanosecond names keep the stamp
+    assert read_jpeg(out / back[1].name)[12, 16, 0] > 150  # the viewer decodes what was stored
+    # a changed keyframe byte is caught by its checksum, naming the file
+    damaged = out / back[0].name
+    damaged.write_bytes(damaged.read_bytes()[:-2] + b"\x00\x00")
+    assert [(p.file, p.field) for p in validate_sequence(out)] == [(damaged, "sha256")]
+
+
+def test_keyframes_must_be_jpeg_and_names_stay_inside(sim_dataset: Path, tmp_path: Path) -> None:
+    with pytest.raises(FormatError, match="not JPEG data"):
+        Keyframe(1.0, Camera.REAR, b"\x89PNG\r\n")
+    seq_dir = tmp_path / "s"
+    write_sequence(read_sequence(first_sequence(sim_dataset)), seq_dir)
+    manifest = json.loads((seq_dir / "sequence.json").read_text())
+    manifest["files"]["../../outside.txt"] = {"sha256": "0" * 64, "bytes": 1}
+    (seq_dir / "sequence.json").write_text(json.dumps(manifest))
+    assert any(p.field.startswith("files") for p in validate_sequence(seq_dir, checksums=False))
 
 
 def test_reader_errors(tmp_path: Path) -> None:

@@ -77,6 +77,22 @@ class Links:
     types: NDArrayInt
 
 
+def _blob(value: object) -> bytes:
+    """A BLOB column's bytes; any other value stored there is corruption."""
+    if isinstance(value, bytes):
+        return value
+    msg = f"holds a {type(value).__name__} where a blob belongs"
+    raise CorruptBlobError(msg)
+
+
+def _number(value: object) -> float:
+    """A numeric column's value; any other value stored there is corruption."""
+    if isinstance(value, int | float):
+        return float(value)
+    msg = f"holds a {type(value).__name__} where a number belongs"
+    raise CorruptBlobError(msg)
+
+
 class RtabmapDatabase:
     """An rtabmap database opened read-only. Problems found on the way collect in `warnings`."""
 
@@ -158,7 +174,7 @@ class RtabmapDatabase:
 
     def count(self, table: str) -> int:
         """Row count of a table."""
-        return int(self._query(f"SELECT COUNT(*) FROM {table}")[0][0])  # type: ignore[call-overload]
+        return int(_number(self._query(f"SELECT COUNT(*) FROM {table}")[0][0]))
 
     def nodes(self) -> Nodes:
         """Every node with a readable, non-null pose, in id order; others are skipped with a warning."""
@@ -166,7 +182,7 @@ class RtabmapDatabase:
         keep, poses = [], []
         for node_id, map_id, weight, stamp, pose in rows:
             try:
-                T = decode_transform(pose)  # type: ignore[arg-type]
+                T = None if pose is None else decode_transform(_blob(pose))
             except CorruptBlobError as err:
                 self.warnings.append(f"rtabmap node {node_id}: pose {err}; node skipped")
                 continue
@@ -190,8 +206,8 @@ class RtabmapDatabase:
         if row[0] is None or row[1] is None:
             return None
         try:
-            ids = uncompress_data(row[0]).ravel().astype(np.int64)  # type: ignore[arg-type]
-            poses = decode_transforms(uncompress_data(row[1]).ravel())  # type: ignore[arg-type]
+            ids = uncompress_data(_blob(row[0])).ravel().astype(np.int64)
+            poses = decode_transforms(uncompress_data(_blob(row[1])).ravel())
         except CorruptBlobError as err:
             self.warnings.append(f"rtabmap Admin.opt_poses: {err}; optimised poses ignored")
             return None
@@ -206,18 +222,15 @@ class RtabmapDatabase:
         if row[0] is None or not row[3]:
             return None
         try:
-            data = uncompress_data(row[0])  # type: ignore[arg-type]
+            data = uncompress_data(_blob(row[0]))
+            resolution_m, origin_xy_m = _number(row[3]), (_number(row[1]), _number(row[2]))
         except CorruptBlobError as err:
             self.warnings.append(f"rtabmap Admin.opt_map: {err}; map ignored")
             return None
         if data.shape[2] != 1 or data.dtype != np.int8:
             self.warnings.append(f"rtabmap Admin.opt_map has type {data.dtype} x {data.shape[2]}; map ignored")
             return None
-        return OccupancyGrid(
-            np.ascontiguousarray(data[..., 0]),
-            float(row[3]),  # type: ignore[arg-type]
-            (float(row[1]), float(row[2])),
-        )  # type: ignore[arg-type]
+        return OccupancyGrid(np.ascontiguousarray(data[..., 0]), resolution_m, origin_xy_m)
 
     def links(self) -> Links:
         """Every link, pairs stored both ways counted once (rtabmap graph::filterDuplicateLinks)."""
@@ -240,7 +253,7 @@ class RtabmapDatabase:
         if not rows:
             return []
         try:
-            return decode_calibration(rows[0][1])  # type: ignore[arg-type]
+            return decode_calibration(_blob(rows[0][1]))
         except CorruptBlobError as err:
             self.warnings.append(f"rtabmap node {rows[0][0]}: calibration {err}")
             return []
@@ -256,9 +269,9 @@ class RtabmapDatabase:
             try:
                 frame = Keyframe(
                     id=int(node_id),
-                    rgb=decode_image(image) if (with_rgb and image is not None) else None,  # type: ignore[arg-type]
-                    depth_m=decode_depth(depth),  # type: ignore[arg-type]
-                    calibration=decode_calibration(calibration),  # type: ignore[arg-type]
+                    rgb=decode_image(_blob(image)) if (with_rgb and image is not None) else None,
+                    depth_m=decode_depth(_blob(depth)),
+                    calibration=decode_calibration(_blob(calibration)),
                 )
             except CorruptBlobError as err:
                 self.warnings.append(f"rtabmap node {node_id}: {err}; node skipped")

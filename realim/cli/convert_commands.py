@@ -35,7 +35,13 @@ def _is_recording_folder(path: Path) -> bool:
 )
 @click.option("--detector", help="Run this detector (yolov8) on rear colour images instead of the keypoint topic.")
 @click.option("--detector-weights", type=existing_path, help="Local weights file of the detector.")
-@click.option("--jobs", default=1, show_default=True, help="Recordings converted in parallel (recording folders).")
+@click.option(
+    "--jobs",
+    type=click.IntRange(1, 64),
+    default=1,
+    show_default=True,
+    help="Recordings converted in parallel, one process each (recording folders).",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def convert(
     inputs: tuple[Path, ...],

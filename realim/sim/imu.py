@@ -72,22 +72,22 @@ def simulate_imu(
     Returns:
         The readings at `t_imu`.
     """
-    t_imu = np.asarray(t_imu, dtype=np.float64)
+    t_s = np.asarray(t_imu, dtype=np.float64)
     yaw = np.unwrap(np.arctan2(T_map_base[:, 1, 0], T_map_base[:, 0, 0]))
     xy = CubicSpline(t_truth, T_map_base[:, :2, 3], axis=0)
     heading = CubicSpline(t_truth, yaw)
-    acc_xy = xy(t_imu, 2)
-    yaw_i, rate = heading(t_imu), heading(t_imu, 1)
+    acc_xy = xy(t_s, 2)
+    yaw_i, rate = heading(t_s), heading(t_s, 1)
     c, s = np.cos(yaw_i), np.sin(yaw_i)
     # Specific force in base: rotate the map-frame acceleration into base and add the reaction to gravity.
     f_base = np.column_stack(
-        [c * acc_xy[:, 0] + s * acc_xy[:, 1], -s * acc_xy[:, 0] + c * acc_xy[:, 1], np.full(t_imu.size, GRAVITY_MPS2)]
+        [c * acc_xy[:, 0] + s * acc_xy[:, 1], -s * acc_xy[:, 0] + c * acc_xy[:, 1], np.full(t_s.size, GRAVITY_MPS2)]
     )
-    w_base = np.column_stack([np.zeros(t_imu.size), np.zeros(t_imu.size), rate])
+    w_base = np.column_stack([np.zeros(t_s.size), np.zeros(t_s.size), rate])
     R_imu_base = np.asarray(T_base_imu)[:3, :3].T
-    k = t_imu.size
+    k = t_s.size
     gyro = np.einsum("ij,kj->ki", R_imu_base, w_base) + rng.normal(0, noise.gyro_bias_sd_rad_s, 3)
     accel = np.einsum("ij,kj->ki", R_imu_base, f_base) + rng.normal(0, noise.accel_bias_sd_mps2, 3)
     gyro += rng.normal(0, noise.gyro_sd_rad_s, (k, 3))
     accel += rng.normal(0, noise.accel_sd_mps2, (k, 3))
-    return ImuSamples(t=t_imu, gyro_rad_s=gyro, accel_mps2=accel)
+    return ImuSamples(t=t_s, gyro_rad_s=gyro, accel_mps2=accel)

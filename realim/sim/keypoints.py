@@ -94,7 +94,7 @@ def detect_person(
         The detection, or None (missed, or too little of the person in the image).
     """
     uv, inside = camera.project(joints_cam)
-    seen = visible_points(depth_true_m, uv, np.asarray(joints_cam)[:, 2], JOINT_HALF_DEPTH_M) & inside
+    seen = visible_points(depth_true_m, uv, np.asarray(joints_cam, dtype=np.float64)[:, 2], JOINT_HALF_DEPTH_M) & inside
     missed = rng.random() < model.miss_rate
     if missed or inside.sum() < model.min_keypoints:
         return None

@@ -71,9 +71,9 @@ def simulate_odometry(
     Returns:
         Odometry at `t`, starting at the true first pose.
     """
-    t = np.asarray(t, dtype=np.float64)
-    n = t.size
-    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    t_s = np.asarray(t, dtype=np.float64)
+    n = t_s.size
+    dt = float(np.median(np.diff(t_s))) if n > 1 else 1.0
     yaw = np.unwrap(yaw_of(T_map_base))
     xy = T_map_base[:, :2, 3]
     step = np.diff(xy, axis=0)
@@ -88,7 +88,7 @@ def simulate_odometry(
     odom_xy = xy[0] + np.concatenate([np.zeros((1, 2)), np.cumsum(move, axis=0)])
     odom_xy += rng.normal(0.0, drift.jitter_m, odom_xy.shape)
     inc = np.concatenate([np.column_stack([fwd, left]), np.zeros((1, 2))]) * scale / dt
-    rate = np.gradient(odom_yaw, t) if n > 1 else np.zeros(n)
+    rate = np.gradient(odom_yaw, t_s) if n > 1 else np.zeros(n)
     return Odometry(
-        t=t, T_odom_base=planar_pose(odom_xy[:, 0], odom_xy[:, 1], odom_yaw), twist=np.column_stack([inc, rate])
+        t=t_s, T_odom_base=planar_pose(odom_xy[:, 0], odom_xy[:, 1], odom_yaw), twist=np.column_stack([inc, rate])
     )

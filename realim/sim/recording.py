@@ -138,15 +138,11 @@ class RawConfig:
     workers: int = 1
 
     def __post_init__(self) -> None:
-        try:  # accept the CLI's strings
+        try:  # plain strings are accepted too: "ros1", "lz4"
             object.__setattr__(self, "formats", tuple(BagFormat(f) for f in self.formats))
             object.__setattr__(self, "compression", Compression(self.compression))
         except ValueError as err:
-            msg = (
-                f"synth --raw: {err}; formats are {', '.join(f.value for f in BagFormat)}, "
-                f"compressions {', '.join(c.value for c in Compression)}"
-            )
-            raise SimError(msg) from err
+            raise SimError(_choice_message(err)) from err
         if not self.formats or len(set(self.formats)) != len(self.formats):
             msg = f"synth --raw: --formats {','.join(self.formats)} must name each format once, at least one"
             raise SimError(msg)
@@ -167,6 +163,25 @@ class RawConfig:
         if not (1 <= self.workers <= 16 and 0 <= self.png_level <= 9 and 1 <= self.render_block <= 8):
             msg = "synth --raw: workers 1-16, png_level 0-9 and render_block 1-8"
             raise SimError(msg)
+
+
+def _choice_message(err: ValueError) -> str:
+    return (
+        f"synth --raw: {err}; formats are {', '.join(f.value for f in BagFormat)}, "
+        f"compressions {', '.join(c.value for c in Compression)}"
+    )
+
+
+def parse_formats(text: str) -> tuple[BagFormat, ...]:
+    """The containers of a comma-separated list ("ros1,mcap"), as `--formats` gives them.
+
+    Raises:
+        SimError: a name is not a format.
+    """
+    try:
+        return tuple(BagFormat(f.strip()) for f in text.split(",") if f.strip())
+    except ValueError as err:
+        raise SimError(_choice_message(err)) from err
 
 
 def mount_of(cam: CameraSpec) -> CameraMount:
@@ -534,7 +549,7 @@ class _Recorder:
             ground_cells=compress_data(ground[None]) if ground.size else None,
             obstacle_cells=compress_data(obstacles[None]) if obstacles.size else None,
             cell_size_m=self.grid_params.cell_m,
-            view_point_m=tuple(float(v) for v in T_base_optical[:3, 3]),  # type: ignore[arg-type]
+            view_point_m=(float(T_base_optical[0, 3]), float(T_base_optical[1, 3]), float(T_base_optical[2, 3])),
             velocity=(float(twist[0]), float(twist[1]), 0.0, 0.0, 0.0, float(twist[2])),
         )
         return _Product(color, depth, None, node, (ground, obstacles))

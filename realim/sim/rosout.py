@@ -393,6 +393,6 @@ class McapSink:
 
     def close(self) -> list[Path]:
         """Write the summary and close the file."""
-        self.writer.finish()
+        self.writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish has no annotations
         self.stream.close()
         return [self.path]

@@ -176,9 +176,9 @@ def _capsule_hits(x: NDArrayF32, y: NDArrayF32, a: NDArrayF64, b: NDArrayF64, r:
         sb = -(x * np.float32(end[0]) + y * np.float32(end[1]) + np.float32(end[2]))
         h = sb * sb - dd * np.float32(float(end @ end) - r * r)
         with np.errstate(invalid="ignore"):
-            t = (-sb - np.sqrt(h)) / dd
-        cap = (h >= 0) & (t > 0) & (t < out)
-        out[cap] = t[cap]
+            t_end = (-sb - np.sqrt(h)) / dd
+        cap = (h >= 0) & (t_end > 0) & (t_end < out)
+        out[cap] = t_end[cap]
     return out
 
 
@@ -243,8 +243,8 @@ class SceneRenderer:
         mesh = building.mesh
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(mesh.faces, dtype=np.uint32)),
         )
         # Flat shading under a fixed light: each face's colour is precomputed, a frame is one gather.
         light = np.array([0.3, 0.5, 0.81])
@@ -269,7 +269,7 @@ class SceneRenderer:
         rays[:, :3] = origin
         # einsum, not matmul: multi-threaded BLAS contends with open3d's worker threads (50x slower on 2 cores)
         np.einsum("ij,kj->ik", dirs.reshape(-1, 3), R, out=rays[:, 3:])
-        hit = self.scene.cast_rays(self._o3d.core.Tensor(rays))
+        hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
         t = hit["t_hit"].numpy()
         face = hit["primitive_ids"].numpy().astype(np.int64)
         face[~np.isfinite(t)] = len(self.face_rgb) - 1  # the black entry: nothing hit
@@ -327,8 +327,8 @@ class SceneRenderer:
         t, rgb = self._static(T_map_optical, rays.coarse if coarse else rays.full)
         if block > 1:
             size = (cam.width, cam.height)
-            t = cv2.resize(t, size, interpolation=cv2.INTER_NEAREST)
-            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST)
+            t = np.asarray(cv2.resize(t, size, interpolation=cv2.INTER_NEAREST), dtype=np.float32)
+            rgb = np.asarray(cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST), dtype=np.uint8)
         t = np.ascontiguousarray(t, dtype=np.float32)
         if capsules_map is not None:
             self._body(rays, capsules_map.transformed(np.linalg.inv(T_map_optical)), t, rgb)

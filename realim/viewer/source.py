@@ -13,7 +13,7 @@ from realim.geometry import interpolate_poses
 from realim.maps import OccupancyGrid
 from realim.sequence import MANIFEST, PointCloud, SequenceReader
 from realim.typing import NDArrayF32, NDArrayF64
-from realim.viewer.keyframes import Camera, KeyframeSet, find_keyframes
+from realim.keyframes import Camera, KeyframeSet, find_keyframes
 from realim.viewer.scene import scene_origin
 from realim.viewer.timeline import Timeline
 

@@ -1,8 +1,15 @@
+import hashlib
+import json
+import re
+import shutil
+import sqlite3
 from pathlib import Path
+from typing import Any
 
+import pytest
 import yaml
 from click.testing import CliRunner
-from raw_recordings import SEQ, recording, rig_of
+from raw_recordings import SEQ, empty_bag, recording, rig_of
 from realim.converters.rig import rig_to_dict
 
 from realim.cli import cli
@@ -94,3 +101,115 @@ def test_synth_raw_writes_a_recording(tmp_path: Path) -> None:
     names = sorted(p.name for p in (out / SEQ).iterdir())
     assert names == [f"{SEQ}.db", f"{SEQ}.mcap", "recording.json", "truth"]
     assert validate_path(out / SEQ / "truth") == []
+
+
+def _write_rig(path: Path, doc: dict[str, Any]) -> Path:
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    return path
+
+
+def _digests(*paths: Path) -> dict[str, str]:
+    files = [f for p in paths for f in (sorted(p.rglob("*")) if p.is_dir() else [p]) if f.is_file()]
+    return {str(f): hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+
+
+def _case(name: str, tmp: Path, rec: Path) -> tuple[list[str], str]:
+    """(arguments after `convert`, what the one stderr line must say) of one broken input, made under tmp."""
+    rig = rig_of("formats")
+    doc = rig_to_dict(rig)
+    bag, db = next(rec.glob("*.bag")), rec / f"{SEQ}.db"
+    if name == "truncated bag":
+        whole = bag.read_bytes()
+        bag = tmp / "cut.bag"
+        bag.write_bytes(whole[: len(whole) // 2])
+        match = r"cut\.bag: cannot be read .* may be truncated .* --tolerant"
+    elif name == "unindexed bag":
+        bag = Path(shutil.copy(bag, tmp / f"{bag.name}.active"))
+        match = r"bag is not indexed .*rosbag reindex.* --tolerant"
+    elif name == "missing topic":
+        doc["keypoints"]["topic"] = "/people/keypoints"
+        match = r"no topic /people/keypoints \(2D keypoints.*the recording has: /cam_"
+    elif name == "wrong message type":
+        doc["odometry"]["topic"] = rig.front.imu_topic
+        match = r"has type sensor_msgs/msg/Imu; rig .* expects nav_msgs/msg/Odometry"
+    elif name == "newer database schema":
+        db = Path(shutil.copy(db, tmp / "newer.db"))
+        with sqlite3.connect(db) as con:
+            con.execute("UPDATE Admin SET version = '0.22.1'")
+        con.close()
+        match = r"newer\.db: rtabmap database schema 0\.22\.1 is newer than realim"
+    elif name == "empty recording":
+        bag = empty_bag(tmp / "empty.bag", rig)
+        match = r"empty\.bag: topic .* has no messages; the recording is empty"
+    else:
+        assert name == "not a database"
+        db = tmp / "junk.db"
+        db.write_bytes(b"not sqlite at all" * 64)
+        match = r"junk\.db: not a readable SQLite database"
+    return [str(bag), "--rtabmap", str(db), "--rig", str(_write_rig(tmp / "rig.yaml", doc))], match
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "truncated bag",
+        "unindexed bag",
+        "missing topic",
+        "wrong message type",
+        "newer database schema",
+        "empty recording",
+        "not a database",
+    ],
+)
+def test_broken_inputs_one_line_exit_2_nothing_written_inputs_untouched(
+    name: str, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    rec = recording(tmp_path_factory, "formats")
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    args, match = _case(name, inputs, rec)
+    before = _digests(rec, inputs)
+    out_parent = tmp_path / "out"
+    out_parent.mkdir()
+    result = CliRunner().invoke(cli, ["convert", *args, "-o", str(out_parent / SEQ)])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(match, lines[0]), result.stderr
+    assert list(out_parent.iterdir()) == []  # nothing partial, no aside folder
+    assert _digests(rec, inputs) == before
+
+
+def test_failed_force_keeps_the_old_output(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    rec = recording(tmp_path_factory, "formats")
+    out = tmp_path / "out" / SEQ
+    out.mkdir(parents=True)
+    (out / "old.txt").write_text("the earlier conversion")
+    args, _ = _case("newer database schema", tmp_path, rec)
+    result = CliRunner().invoke(cli, ["convert", *args, "-o", str(out), "--force"])
+    assert result.exit_code == 2 and "newer than realim" in result.stderr
+    assert sorted(p.name for p in out.parent.iterdir()) == [SEQ] and (out / "old.txt").read_text() == (
+        "the earlier conversion"
+    )
+
+
+def test_a_corrupt_database_blob_skips_that_node_with_a_warning(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    rec = recording(tmp_path_factory, "formats")
+    rig_path = _write_rig(tmp_path / "rig.yaml", rig_to_dict(rig_of("formats")))
+    db = tmp_path / "corrupt.db"
+    shutil.copy(rec / f"{SEQ}.db", db)
+    with sqlite3.connect(db) as con:
+        (node,) = con.execute("SELECT MIN(id) FROM Data WHERE depth IS NOT NULL").fetchone()
+        con.execute("UPDATE Data SET depth = X'89504E470D0A1A0A00000000' WHERE id = ?", (node,))
+    con.close()
+    before = _digests(db)
+    out = tmp_path / SEQ
+    bag = next(rec.glob("*.bag"))
+    result = CliRunner().invoke(
+        cli, ["convert", str(bag), "--rtabmap", str(db), "--rig", str(rig_path), "-o", str(out), "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    assert _digests(db) == before and validate_path(out) == []
+    warnings = json.loads((out / "sequence.json").read_text())["report"]["warnings"]
+    assert f"rtabmap node {node}: depth PNG does not decode; node skipped" in warnings

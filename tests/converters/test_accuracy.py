@@ -59,3 +59,25 @@ def test_accuracy_compares_against_an_independent_truth(tmp_path_factory) -> Non
     assert off.mpjpe_mm == pytest.approx(30.0, abs=0.01) and off.root_path_mm == pytest.approx(30.0, abs=0.01)
     assert off.root_relative_mpjpe_mm == pytest.approx(0.0, abs=0.01)
     shutil.rmtree(out)
+
+
+def test_raw_roundtrip_converts_each_recording_once_and_compares(tmp_path, tmp_path_factory) -> None:
+    """The README job's check: recordings under out/raw are converted into out/converted and compared."""
+    from raw_recordings import SEQ, rig_of
+    from realim.converters.accuracy import raw_roundtrip
+
+    from realim.sim.recording import RawConfig
+    from realim.sim.synth import SynthConfig
+    from realim.validate import validate_path
+
+    (tmp_path / "raw").mkdir()
+    (tmp_path / "raw" / SEQ).symlink_to(recording(tmp_path_factory, "formats"))  # simulated already: reused
+    config = SynthConfig(buildings=1, sequences_per_building=1, minutes=0.1, seed=3)
+    first = raw_roundtrip(tmp_path, config, RawConfig(rig=rig_of("formats")))
+    converted_dir = tmp_path / "converted" / SEQ
+    assert list(first) == [SEQ] and validate_path(converted_dir) == []
+    assert first[SEQ].frames > 0 and first[SEQ].robot_position_max_mm <= 20.0
+    stamp = (converted_dir / "sequence.json").stat().st_mtime_ns
+    again = raw_roundtrip(tmp_path, config, RawConfig(rig=rig_of("formats")))
+    assert (again[SEQ].frames, again[SEQ].mpjpe_mm) == (first[SEQ].frames, first[SEQ].mpjpe_mm)
+    assert (converted_dir / "sequence.json").stat().st_mtime_ns == stamp  # not converted again

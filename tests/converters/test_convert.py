@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from raw_recordings import SEQ, converted, recording, rig_of
+from raw_recordings import SEQ, converted, empty_bag, recording, rig_of
 from realim.converters.convert import ConvertOptions, convert_recording, find_recording
 from realim.converters.rig import rig_to_dict
 
@@ -112,17 +112,9 @@ def test_robustness_one_line_errors_and_nothing_left(tmp_path: Path, tmp_path_fa
     cut = tmp_path / "cut.bag"
     cut.write_bytes(bags[0].read_bytes()[: bags[0].stat().st_size // 2])
     fails(r"cut.bag: cannot be read .* truncated or damaged; pass --tolerant", inputs=[cut])
-    empty = tmp_path / "empty.bag"
-    from realim.converters.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
-    from rosbags.rosbag1 import Writer
-
-    with Writer(empty) as w:
-        for topic, msgtype in (
-            (rig.keypoints.topic, KEYPOINTS_TYPE),
-            (rig.rear.depth.recorded_topic, "sensor_msgs/msg/CompressedImage"),
-        ):
-            w.add_connection(topic, msgtype, typestore=typestore(RosVersion.ROS1))
-    fails(r"empty.bag: topic .* has no messages; the recording is empty", inputs=[empty])
+    fails(
+        r"empty.bag: topic .* has no messages; the recording is empty", inputs=[empty_bag(tmp_path / "empty.bag", rig)]
+    )
 
 
 def test_existing_output_needs_force_and_force_replaces_whole(

@@ -84,11 +84,17 @@ def test_bad_databases(formats_recording: Path, tmp_path: Path) -> None:
     (tmp_path / "junk.db").write_bytes(b"this is not sqlite" * 100)
     with pytest.raises(ConvertError, match="not a readable SQLite database"):
         RtabmapDatabase(tmp_path / "junk.db")
-    broken = copy("broken.db", "UPDATE Data SET depth = X'89504E470D0A1A0A0000' WHERE id = 2;")
+    broken = copy(
+        "broken.db",
+        "UPDATE Data SET depth = X'89504E470D0A1A0A0000' WHERE id = 2; UPDATE Data SET image = 'text' WHERE id = 3;",
+    )
     with RtabmapDatabase(broken) as db:
         frames = list(db.keyframes(db.nodes().ids))
-        assert [f.id for f in frames] == [i for i in db.nodes().ids.tolist() if i != 2]
-        assert db.warnings == ["rtabmap node 2: depth PNG does not decode; node skipped"]
+        assert [f.id for f in frames] == [i for i in db.nodes().ids.tolist() if i not in (2, 3)]
+        assert db.warnings == [
+            "rtabmap node 2: depth PNG does not decode; node skipped",
+            "rtabmap node 3: holds a str where a blob belongs; node skipped",
+        ]
 
 
 def test_schema_has_the_0_20_columns() -> None:

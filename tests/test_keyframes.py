@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from realim.errors import FormatError
-from realim.viewer.keyframes import Camera, find_keyframes, parse_stamp, read_jpeg
+from realim.keyframes import Camera, find_keyframes, parse_stamp, read_jpeg
 
 
 def write_jpeg(path: Path, rgb: tuple[int, int, int]) -> None:

@@ -1,8 +1,8 @@
 """Keyframe images of a sequence: the optional `keyframes/` folder of JPEGs, `<stamp>_<camera>.jpg`.
 
 `<stamp>` is the image's header stamp, either seconds since the epoch with a decimal point
-(`1700000012.533_rear.jpg`) or integer nanoseconds (`1700000012533000000_rear.jpg`); `<camera>` is `front` or
-`rear`. Other files in the folder are ignored.
+(`1700000012.533_rear.jpg`) or integer nanoseconds (`1700000012533000000_rear.jpg`, what realim writes);
+`<camera>` is `front` or `rear`. Other files in the folder are ignored.
 """
 
 import re
@@ -19,6 +19,7 @@ from realim.typing import NDArrayF64, NDArrayU8
 KEYFRAMES_DIR: Final = "keyframes"
 _NAME: Final = re.compile(r"^(?P<stamp>[^_]+)_(?P<camera>front|rear)\.jpe?g$", re.IGNORECASE)
 _NS_DIGITS: Final = 16  # an integer stamp this long is nanoseconds (seconds since 1970 have 10 digits)
+_JPEG_MAGIC: Final = b"\xff\xd8\xff"
 
 
 @unique
@@ -46,6 +47,31 @@ class KeyframeSet:
     def nearest(self, stamp_s: float) -> int:
         """Index of the keyframe nearest in time to a stamp."""
         return int(np.argmin(np.abs(self.stamps - stamp_s)))
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """One camera image kept with a sequence, as the camera's driver compressed it.
+
+    Attributes:
+        stamp_s: the image's header stamp, seconds since the epoch.
+        camera: which camera took it.
+        jpeg: the JPEG file's bytes.
+    """
+
+    stamp_s: float
+    camera: Camera
+    jpeg: bytes
+
+    def __post_init__(self) -> None:
+        if not self.jpeg.startswith(_JPEG_MAGIC):
+            msg = f"keyframe {self.camera} at {self.stamp_s:.3f} s: not JPEG data (no FF D8 FF start of image)"
+            raise FormatError(msg)
+
+    @property
+    def name(self) -> str:
+        """Its path inside the sequence folder (integer nanoseconds keep the stamp exact)."""
+        return f"{KEYFRAMES_DIR}/{round(self.stamp_s * 1e9)}_{self.camera.value}.jpg"
 
 
 def parse_stamp(text: str, where: Path) -> float:
