@@ -6,13 +6,16 @@ Run:
 
 `latency` times one forecast (batch 1: PathNet + PoseNet, heatmaps and soft-argmax included, in inference
 mode, from actor-frame inputs; building the local map is not included) on one core and one torch thread, for the
-`compact` and the `paper` sizes in the same run, and the batch-64 throughput.
+`compact` and the `paper` sizes in the same run, and the batch-64 throughput; all medians, the batch-1 figure
+as wall time and as the process's CPU time (which the other jobs of a shared machine inflate less).
 `table` predicts and scores, on the split's test set, the baselines and every checkpoint found in the folder
 under the names docs/models.md trains them to (rows whose checkpoint is missing are skipped), for all windows,
 the windows whose future turns, and (Sim-IM) the turns within 2 m of a junction.
 """
 
 import argparse
+import statistics
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -68,23 +71,38 @@ def _inputs(batch: int) -> tuple[torch.Tensor, torch.Tensor]:
     return history, local_map
 
 
+def _wall_and_cpu(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and median process CPU time of `repeats` calls, seconds, each call timed both ways.
+
+    On a shared machine the CPU time is what the call itself costs; the wall time adds waiting for the core.
+    """
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 def latency() -> None:
     """Print batch-1 latency of both sizes and batch-64 throughput, one core, one torch thread."""
     core = pin_one_core()
     torch.set_num_threads(1)
     print(f"one core (#{core}), torch {torch.__version__}, {torch.get_num_threads()} thread\n")
-    print("| model | parameters | batch 1, ms per forecast | batch 64, forecasts/s |")
-    print("|---|---|---|---|")
+    print("| model | parameters | batch 1, wall ms per forecast | batch 1, CPU ms | batch 64, forecasts/s |")
+    print("|---|---|---|---|---|")
     times = {}
     for config, reps in (("compact", 300), ("paper", 5)):
         model = _forecaster(config)
         one, many = _inputs(1), _inputs(64)
         with torch.inference_mode():
             model(*one)  # warm-up
-            t1, _ = median_time(lambda m=model, x=one: m(*x), reps)
+            t1, cpu1 = _wall_and_cpu(lambda m=model, x=one: m(*x), reps)
             t64, _ = median_time(lambda m=model, x=many: m(*x), max(3, reps // 20))
         times[config] = t1
-        print(f"| PathNet+GRU {config} | {count_parameters(model):,} | {t1 * 1e3:.2f} | {64 / t64:,.0f} |")
+        cells = f"{count_parameters(model):,} | {t1 * 1e3:.2f} | {cpu1 * 1e3:.2f} | {64 / t64:,.0f}"
+        print(f"| PathNet+GRU {config} | {cells} |")
         del model
     print(f"\npaper / compact latency: {times['paper'] / times['compact']:.0f}x")
 

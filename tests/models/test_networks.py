@@ -22,11 +22,22 @@ def test_paper_size_has_the_authors_exact_parameter_count() -> None:
     assert count_parameters(model.pathnet) == 71_274_703
     assert count_parameters(model.posenet) == 268_076_086
     assert count_parameters(model) == 339_350_789
-    assert out.path_xy.shape == (2, 15, 2) and out.joints.shape == (2, 15, 18, 3)
     assert out.path_maps is not None and out.path_maps.shape == (2, 15, 40, 40)
     names = {k for k, _ in model.named_parameters()}  # the authors' module names, so their state dicts map 1:1
     assert {"pathnet.encoder1.enc1conv1.weight", "pathnet.fc1.weight", "posenet.in_gru.weight_hh_l0",
             "posenet.out_gru.weight_ih", "posenet.out_mlp.bias"} <= names  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", list(ModelKind))
+def test_paper_forward_shapes_for_every_model(kind: ModelKind) -> None:
+    with torch.device("meta"), torch.no_grad():
+        model = Forecaster(kind, load_config("paper"), V1)
+        out = model(torch.zeros(2, 15, 18, 3), torch.zeros(2, 40, 40))
+    assert out.path_xy.shape == (2, 15, 2) and out.joints.shape == (2, 15, 18, 3)
+    assert (out.path_maps is None) == (kind is ModelKind.TR)
+    pathnet = 71_274_703 if kind.uses_pathnet else 0
+    pose = {ModelKind.PATHNET_GRU: 268_076_086, ModelKind.PATHNET_TR: 12_692_022, ModelKind.TR: 12_691_512}[kind]
+    assert count_parameters(model) == pathnet + pose
 
 
 @torch.no_grad()

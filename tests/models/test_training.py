@@ -43,16 +43,20 @@ def test_a_tiny_training_run_overfits_a_handful_of_windows(sim_dataset: Path) ->
     torch.manual_seed(0)
     config = load_config("compact")
     model = Forecaster(ModelKind.PATHNET_GRU, config, InputSpec.of(V1)).train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    steps = 100
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, steps)
     losses, traj = [], []
-    for _ in range(150):
+    for _ in range(steps):
         terms = loss_terms(model, data, config.loss, train_pathnet=True)
         loss = weighted_sum(terms, config.loss)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
+        schedule.step()
         losses.append(loss.item())
         traj.append(terms["traj"].item())
+    # every term is in the sum (the heatmap BCE's floor, about 0.2 of a start near 7.8, caps the fall near 40x)
     assert losses[-1] < losses[0] / 10
     assert traj[-1] < traj[0] / 10  # the soft-argmax path itself is learnt, not only the heatmap background
 
