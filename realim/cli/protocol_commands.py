@@ -1,10 +1,14 @@
 """Commands of the benchmark protocol: splits, windows, predict (baselines), score."""
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import click
 
 from realim.cli.options import existing_path, new_path
+
+FC = TypeVar("FC", bound=Callable[..., object])
 
 protocol_option = click.option(
     "--protocol", default="realim-v1", show_default=True, help="Protocol name (realim-v1, paper) or protocol file."
@@ -14,6 +18,13 @@ split_option = click.option(
 )
 set_option = click.option("--set", "set_name", default="test", show_default=True, help="Set of the split to use.")
 dataset_option = click.option("--dataset", "dataset_path", type=existing_path, required=True, help="Dataset folder.")
+
+
+def map_option(help_text: str, default: str | None = None) -> Callable[[FC], FC]:
+    """`--map full|partial|unknown`: which local map (realim.inputs.MapVariant) a command feeds."""
+    choice = click.Choice(["full", "partial", "unknown"])
+    return click.option("--map", "map_variant", type=choice, default=default, show_default=default is not None,
+                        help=help_text)  # fmt: skip
 
 
 @click.group()
@@ -93,14 +104,7 @@ def splits_make(
 @split_option
 @set_option
 @protocol_option
-@click.option(
-    "--map",
-    "map_variant",
-    type=click.Choice(["full", "partial", "unknown"]),
-    default="full",
-    show_default=True,
-    help="Local map variant (the paper's ablations).",
-)
+@map_option("Local map variant (the paper's ablations).", default="full")
 @click.option("-o", "--out", type=new_path, required=True, help="Output .npz (never overwritten).")
 def windows(dataset_path: Path, split: str, set_name: str, protocol: str, map_variant: str, out: Path) -> None:
     """Export the model inputs of a set's windows WITHOUT their futures (for a hidden-test benchmark).
@@ -138,12 +142,7 @@ def windows(dataset_path: Path, split: str, set_name: str, protocol: str, map_va
 @split_option
 @set_option
 @protocol_option
-@click.option(
-    "--map",
-    "map_variant",
-    type=click.Choice(["full", "partial", "unknown"]),
-    help="With --checkpoint: feed this local map instead of the model's own (the authors' evaluation ablations).",
-)
+@map_option("With --checkpoint: feed this local map instead of the model's own (the authors' evaluation ablations).")
 @click.option("-o", "--out", type=new_path, required=True, help="Prediction file to write (never overwritten).")
 def predict(method: str | None, checkpoint: Path | None, dataset_path: Path, split: str, set_name: str,
             protocol: str, map_variant: str | None, out: Path) -> None:  # fmt: skip
