@@ -6,8 +6,9 @@ Run: .venv/bin/python -m benchmarks.bench_convert [--minutes 4] [--repeats 3] [-
 The recording (default rig jiang2024 at its real resolutions, default detector noise) is simulated once into
 DIR (default $REALIM_CACHE/bench-convert or ~/.cache/realim/bench-convert) and reused. Budgets (issue 4): at
 least 10x faster than real time, within 3x of iterating every message of the bag, peak memory under 2 GB.
-Iterating and converting are timed in the same run; converting runs as the `realim convert` command in a
-fresh process, whose peak resident memory is read with resource.getrusage.
+Iterating (with realim's reader, and with rosbags' AnyReader) and converting are timed in the same run;
+converting runs as the `realim convert` command in a fresh process, whose peak resident memory is read with
+resource.getrusage.
 """
 
 import argparse
@@ -53,6 +54,14 @@ def iterate_all(bags: list[Path]) -> int:
         return sum(1 for _ in rec.messages(rec.topics))
 
 
+def iterate_rosbags(bags: list[Path]) -> int:
+    """Read every message once through rosbags' AnyReader (a second baseline, independent of realim's reader)."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader(bags) as reader:
+        return sum(1 for _ in reader.messages())
+
+
 def iterate_decoded(bags: list[Path]) -> int:
     """Read and deserialise every message once (what `rosbag`'s read_messages gives a user)."""
     with Recording(bags) as rec:
@@ -96,6 +105,7 @@ def main() -> None:
         cpu0 = cpu_s(resource.RUSAGE_SELF)
         iterate_s, count = median_time(lambda: iterate_all(bags), args.repeats)
         iterate_cpu = (cpu_s(resource.RUSAGE_SELF) - cpu0) / args.repeats
+        rosbags_s, _ = median_time(lambda: iterate_rosbags(bags), args.repeats)
         decoded_s, _ = median_time(lambda: iterate_decoded(bags), args.repeats)
         runs, cpus, peaks = [], [], []
         for k in range(args.repeats):
@@ -124,10 +134,12 @@ def main() -> None:
     )
     print(f"  load average at the start  {load:7.2f}     (other processes on the 2 cores)")
     print(f"  iterate every message      {iterate_s:7.2f} s   ({iterate_cpu:.2f} CPU s)")
+    print(f"  iterate, rosbags AnyReader {rosbags_s:7.2f} s")
     print(f"  iterate + deserialise      {decoded_s:7.2f} s")
     print(f"  realim convert (command)   {convert_s:7.2f} s   = {duration / convert_s:5.1f}x real time (budget >= 10x)")
     print(f"  convert CPU (user+sys)     {convert_cpu:7.2f} s   (>= {convert_cpu / 2:.1f} s wall on 2 cores)")
     print(f"  convert / iterate          {convert_s / iterate_s:7.2f}     (budget <= 3)")
+    print(f"  convert / iterate rosbags  {convert_s / rosbags_s:7.2f}")
     print(f"  convert / iterate+decode   {convert_s / decoded_s:7.2f}")
     print(f"  peak memory (RSS)          {max(peaks):7.0f} MB  (budget < 2048 MB)")
     print(f"  2 recordings, --jobs 1     {one:7.2f} s")

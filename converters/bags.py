@@ -14,6 +14,7 @@ time), which is what fusing topics needs; `Recording.messages` keeps receive ord
 import bz2
 import heapq
 import itertools
+import os
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -30,6 +31,20 @@ REORDER_WINDOW_S: Final = 1.0
 _MAGIC: Final = b"#ROSBAG V2.0\n"
 _OP_MSG, _OP_BAG, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONN = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
 _HEADER_TYPE: Final = "std_msgs/msg/Header"
+# A lazily read message keeps this many leading bytes: a ROS 1 header's seq and stamp, a TFMessage's first one.
+_LAZY_PREFIX: Final = 16
+_FIRST_READ: Final = 1024  # one positioned read covers a record's header and most small messages whole
+
+
+class _Raw(NamedTuple):
+    """A message as a source yields it (see `_Source.messages`)."""
+
+    topic: str
+    msgtype: str
+    bag_ns: int
+    data: bytes
+    offset: int = -1
+    size: int = 0
 
 
 @unique
@@ -50,8 +65,11 @@ class Message(NamedTuple):
         bag_ns: receive (log) time, ns.
         stamp_ns: header stamp, ns (the first transform's for tf2_msgs/TFMessage; bag_ns without a header).
         seq: header.seq (ROS 1), -1 when unknown.
-        data: serialised bytes (ROS 1 or CDR).
+        data: serialised bytes (ROS 1 or CDR); of a message read lazily, only its first bytes (the header's
+            seq and stamp): `Recording.payload` reads the rest.
         source: index of the file it came from in `Recording.files`.
+        offset: where a lazily read message's bytes start in its file, -1 when `data` holds them all.
+        size: how many bytes it has (lazily read messages).
     """
 
     topic: str
@@ -61,6 +79,8 @@ class Message(NamedTuple):
     seq: int
     data: bytes
     source: int
+    offset: int = -1
+    size: int = 0
 
 
 @dataclass
@@ -107,8 +127,16 @@ class _Source:
     store: Any
     warnings: list[str]
 
-    def messages(self, topics: set[str]) -> Iterator[tuple[str, str, int, bytes]]:
-        """(topic, msgtype, bag_ns, data) of the chosen topics, in receive order."""
+    def messages(self, topics: set[str], lazy: set[str]) -> Iterator[_Raw]:
+        """(topic, msgtype, bag_ns, data, offset, size) of the chosen topics, in receive order.
+
+        Messages of `lazy` topics may come as their first `_LAZY_PREFIX` bytes and where the rest lies (offset
+        into the file, size); sources that cannot seek to a message give all bytes and offset -1.
+        """
+        raise NotImplementedError
+
+    def payload(self, offset: int, size: int) -> bytes:
+        """The bytes of a lazily read message (thread-safe: positioned reads)."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -153,23 +181,87 @@ class _AnySource(_Source):
         for c in self.reader.connections:
             info = self.topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0, self.ros))
             info.count += c.msgcount
+        self.fd = os.open(path, os.O_RDONLY) if path.is_file() else -1
 
-    def messages(self, topics: set[str]) -> Iterator[tuple[str, str, int, bytes]]:
+    def _direct(self) -> Any:
+        """The ROS1 bag's rosbags reader when every chunk is uncompressed (messages then sit at known offsets)."""
+        from rosbags.rosbag1.reader import Reader, decompressors
+
+        bag = self.reader.readers[0]
+        if self.fd < 0 or not isinstance(bag, Reader):
+            return None
+        plain = decompressors["none"]
+        return bag if all(c.decompressor is plain for c in bag.chunks.values()) else None
+
+    def messages(self, topics: set[str], lazy: set[str]) -> Iterator[_Raw]:
         """Messages of the chosen topics in receive order."""
         from rosbags.highlevel import AnyReaderError
 
         conns = [c for c in self.reader.connections if c.topic in topics]
         if not conns:
             return
+        bag = self._direct()
         try:
+            if bag is not None:
+                yield from self._records(bag, conns, lazy)
+                return
             for conn, t, data in self.reader.messages(connections=conns):
-                yield conn.topic, conn.msgtype, t, data
+                yield _Raw(conn.topic, conn.msgtype, t, data)
         except (AnyReaderError, OSError, struct.error, ValueError, KeyError, EOFError) as err:
             raise ConvertError(_reader_message(self.path, err)) from err
+
+    def _records(self, bag: Any, conns: list[Any], lazy: set[str]) -> Iterator[_Raw]:
+        """Message records read in place through the bag's index (as rosbags orders them: time, chunk, offset).
+
+        Only the chosen messages' bytes are read, not the chunks around them, and of lazy topics only the first
+        bytes: the rest of a 0.5 MB depth image is read when (and if) it is needed.
+        """
+        by_id = {c.id: c for c in conns}
+        for entry in heapq.merge(*(bag.indexes[c.id] for c in conns)):
+            pos = bag.chunks[entry.chunk_pos].datapos + entry.offset
+            while True:  # connection records may precede the message at its index offset
+                head = os.pread(self.fd, _FIRST_READ, pos)
+                if len(head) < 8:
+                    msg = f"record at byte {pos} cut short"
+                    raise EOFError(msg)
+                (hlen,) = struct.unpack_from("<I", head, 0)
+                if len(head) < hlen + 8:
+                    head = os.pread(self.fd, hlen + 8, pos)
+                fields = _fields(head[4 : 4 + hlen])
+                (dlen,) = struct.unpack_from("<I", head, 4 + hlen)
+                start = pos + 8 + hlen
+                if fields.get("op", b"\0")[0] != _OP_CONN:
+                    break
+                pos = start + dlen
+            if fields.get("op", b"\0")[0] != _OP_MSG:
+                msg = f"expected a message record at byte {pos}"
+                raise ValueError(msg)
+            conn = by_id[struct.unpack("<I", fields["conn"])[0]]
+            if conn.topic in lazy and dlen > _FIRST_READ:
+                prefix = os.pread(self.fd, _LAZY_PREFIX, start)
+                yield _Raw(conn.topic, conn.msgtype, entry.time, prefix, start, dlen)
+                continue
+            data = head[8 + hlen : 8 + hlen + dlen]
+            if len(data) < dlen:
+                data = os.pread(self.fd, dlen, start)
+            if len(data) < dlen:
+                msg = f"message at byte {start} cut short"
+                raise EOFError(msg)
+            yield _Raw(conn.topic, conn.msgtype, entry.time, data)
+
+    def payload(self, offset: int, size: int) -> bytes:
+        """The bytes of a lazily read message."""
+        data = os.pread(self.fd, size, offset)
+        if len(data) < size:
+            raise ConvertError(_reader_message(self.path, EOFError(f"message at byte {offset} cut short")))
+        return data
 
     def close(self) -> None:
         """Close the reader."""
         self.reader.close()
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
 
 
 def _reader_message(path: Path, err: BaseException) -> str:
@@ -220,8 +312,8 @@ class _McapSource(_Source):
             info = self.topics.setdefault(ch.topic, TopicInfo(ch.topic, self.types[ch.schema_id], 0, self.ros))
             info.count += counts.get(cid, 0)
 
-    def messages(self, topics: set[str]) -> Iterator[tuple[str, str, int, bytes]]:
-        """Messages of the chosen topics in log-time order."""
+    def messages(self, topics: set[str], lazy: set[str]) -> Iterator[_Raw]:
+        """Messages of the chosen topics in log-time order (all bytes read: `lazy` is not used)."""
         from mcap.exceptions import McapError
 
         wanted = [t for t in topics if t in self.topics]
@@ -229,7 +321,7 @@ class _McapSource(_Source):
             return
         try:
             for schema, channel, message in self.reader.iter_messages(topics=wanted, log_time_order=True):
-                yield channel.topic, self.types[schema.id] if schema else "", message.log_time, message.data
+                yield _Raw(channel.topic, self.types[schema.id] if schema else "", message.log_time, message.data)
         except (McapError, OSError, struct.error, ValueError) as err:
             raise ConvertError(_reader_message(self.path, err)) from err
 
@@ -358,9 +450,10 @@ class _ScanSource(_Source):
                     sec, nsec = struct.unpack("<II", fields["time"])
                     yield topic, msgtype, sec * 1_000_000_000 + nsec, data
 
-    def messages(self, topics: set[str]) -> Iterator[tuple[str, str, int, bytes]]:
-        """Messages of the chosen topics in file order (receive order within chunks)."""
-        yield from self._records(count_only=False, topics=topics)
+    def messages(self, topics: set[str], lazy: set[str]) -> Iterator[_Raw]:
+        """Messages of the chosen topics in file order (receive order within chunks; `lazy` is not used)."""
+        for topic, msgtype, t, data in self._records(count_only=False, topics=topics):
+            yield _Raw(topic, msgtype, t, data)
 
     def close(self) -> None:
         """Close the file."""
@@ -461,7 +554,17 @@ class Recording:
         Raises:
             ConvertError: the bytes do not decode.
         """
-        return self._sources[message.source].deserialize(message.data, message.msgtype)
+        return self._sources[message.source].deserialize(self.payload(message), message.msgtype)
+
+    def payload(self, message: Message) -> bytes:
+        """All serialised bytes of a message (read now for a lazily read one; safe from several threads).
+
+        Raises:
+            ConvertError: the file ends before the message does.
+        """
+        if message.offset < 0:
+            return message.data
+        return self._sources[message.source].payload(message.offset, message.size)
 
     def _leading_header(self, source: int, msgtype: str) -> str:
         """'header' if the type starts with a std_msgs/Header, 'tf' for TFMessage, '' otherwise (cached)."""
@@ -492,19 +595,24 @@ class Recording:
                 return sec * 1_000_000_000 + nsec, -1
         return bag_ns, -1
 
-    def messages(self, topics: Iterable[str]) -> Iterator[Message]:
-        """Messages of the topics in receive order, merged across files."""
-        wanted = set(topics)
-        streams = [
-            ((topic, msgtype, t, data, i) for topic, msgtype, t, data in source.messages(wanted))
-            for i, source in enumerate(self._sources)
-        ]
-        for topic, msgtype, t, data, i in heapq.merge(*streams, key=lambda m: m[2]):
-            stamp, seq = self._stamp(i, msgtype, data, t)
-            yield Message(topic, msgtype, t, stamp, seq, data, i)
+    def messages(self, topics: Iterable[str], *, lazy: Iterable[str] = ()) -> Iterator[Message]:
+        """Messages of the topics in receive order, merged across files.
 
-    def stamped(self, topics: Iterable[str], *, window_s: float = REORDER_WINDOW_S) -> Iterator[Message]:
-        """Messages of the topics in header-stamp order.
+        Args:
+            topics: the topics to read.
+            lazy: topics whose messages may come without their bytes (large images of which only some are
+                needed): `Recording.payload` or `deserialize` reads them.
+        """
+        wanted, later = set(topics), set(lazy)
+        streams = [((raw, i) for raw in source.messages(wanted, later)) for i, source in enumerate(self._sources)]
+        for raw, i in heapq.merge(*streams, key=lambda m: m[0].bag_ns):
+            stamp, seq = self._stamp(i, raw.msgtype, raw.data, raw.bag_ns)
+            yield Message(raw.topic, raw.msgtype, raw.bag_ns, stamp, seq, raw.data, i, raw.offset, raw.size)
+
+    def stamped(
+        self, topics: Iterable[str], *, lazy: Iterable[str] = (), window_s: float = REORDER_WINDOW_S
+    ) -> Iterator[Message]:
+        """Messages of the topics in header-stamp order (`lazy` as in `messages`).
 
         A message is held until the receive time passes its stamp by `window_s`; one whose stamp is older than
         what was already emitted is emitted at once and counted in `late`.
@@ -513,7 +621,7 @@ class Recording:
         heap: list[tuple[int, int, Message]] = []
         counter = itertools.count()
         last = -(2**63)
-        for m in self.messages(topics):
+        for m in self.messages(topics, lazy=lazy):
             if m.stamp_ns < last:
                 self.late += 1
                 yield m

@@ -10,6 +10,7 @@ with a conversion report. docs/convert.md is the user guide.
 """
 
 import dataclasses
+import itertools
 import shutil
 import threading
 import uuid
@@ -45,6 +46,7 @@ from realim.converters.rosmsgs import (
     camera_from_info,
     transforms_from_quaternions,
 )
+from realim.converters.rtabmap.codecs import CorruptBlobError, decode_image
 from realim.converters.rtabmap.reader import RtabmapDatabase
 from realim.converters.tftree import StaticTree
 from realim.converters.timesync import IDENTITY, ClockMap, fit_floor, relative_clock
@@ -54,15 +56,21 @@ from realim.camera import PinholeCamera
 from realim.errors import ConvertError
 from realim.geometry import interpolate_poses
 from realim.io import refuse_existing, sha256_file
+from realim.keyframes import JPEG_MAGIC, Camera, Keyframe
+from realim.maps import OccupancyGrid
 from realim.sequence import HumanTrack, PointCloud, PoseSource, RobotTrack, Sequence, SequenceMeta, write_sequence
 from realim.skeleton import ROOT, Joint
-from realim.typing import NDArrayF32, NDArrayU8
+from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayU8
 
 IMAGE: Final = "sensor_msgs/msg/Image"
 COMPRESSED: Final = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO: Final = "sensor_msgs/msg/CameraInfo"
 ODOMETRY: Final = "nav_msgs/msg/Odometry"
 _MAX_IN_FLIGHT: Final = 16  # decoded depth frames waiting at most: bounds memory
+KEYFRAME_GAP_S: Final = 2.0  # keyframe images: at most one every 2 s of recording per camera
+KEYFRAMES_PER_CAMERA: Final = 150  # and at most this many (a 10-minute recording spread evenly)
+JPEG_QUALITY: Final = 90  # for keyframes re-encoded from raw images
+_REAR_KEYFRAME_TOLERANCE_S: Final = 0.25  # a rear image further than this from a front keyframe is not kept
 # A header's frame_id and what follows start at byte 12 in ROS 1 (seq, stamp) and in CDR (encapsulation, stamp).
 _AFTER_STAMP: Final = 12
 
@@ -82,6 +90,7 @@ class ConvertOptions:
         lift: lifting settings.
         cloud: environment cloud settings.
         threads: threads decoding depth images.
+        keyframes: keyframe images kept per camera at most (`KEYFRAME_GAP_S` apart at least); 0 keeps none.
         progress: show a progress bar.
     """
 
@@ -95,7 +104,13 @@ class ConvertOptions:
     lift: LiftParams = field(default_factory=LiftParams)
     cloud: CloudParams = field(default_factory=CloudParams)
     threads: int = 2
+    keyframes: int = KEYFRAMES_PER_CAMERA
     progress: bool = False
+
+    def __post_init__(self) -> None:
+        if self.keyframes < 0 or self.threads < 1:
+            msg = f"convert: keyframes {self.keyframes}, threads {self.threads}; use keyframes >= 0, threads >= 1"
+            raise ConvertError(msg)
 
 
 @dataclass
@@ -149,6 +164,7 @@ class _Converter:
         self.odom_child = ""
         self.tree = StaticTree()
         self.depth_matches = 0
+        self.color: list[Message] = []  # rear colour images, bytes left unread (candidates for keyframes)
 
     # --- topics --------------------------------------------------------------------------------------------
     def _need(
@@ -202,9 +218,13 @@ class _Converter:
         }
         if self.o.detector is None:
             t["keypoints"] = self._need(rec, "2D keypoints", [rig.keypoints.topic], {KEYPOINTS_TYPE})
-        else:
+        if self.o.detector is not None or self.o.keyframes:
             color = [transport_topic(rear.color.topic, Transport.COMPRESSED), rear.color.topic]
-            t["color"] = self._need(rec, "rear colour", color, {IMAGE, COMPRESSED})
+            t["color"] = self._need(
+                rec, "rear colour", color, {IMAGE, COMPRESSED}, required=self.o.detector is not None
+            )
+            if t["color"] is None:
+                self.warnings.append(f"no rear colour topic ({' or '.join(color)}): no rear keyframe images")
         if t["front_info"] is None:
             self.warnings.append("no front camera_info topic: the two cameras' clocks are taken as one")
         return {k: v for k, v in t.items() if v is not None}
@@ -251,7 +271,8 @@ class _Converter:
             total=total, desc="convert", unit="msg", disable=not self.o.progress, dynamic_ncols=True, mininterval=0.5
         ) as bar:
             try:
-                for m in rec.stamped(topics.values()):
+                lazy = [topics["depth"], *([topics["color"]] if "color" in topics else [])]
+                for m in rec.stamped(topics.values(), lazy=lazy):
                     kind = names[m.topic]
                     self.streams.setdefault(kind, _Stream()).add(m)
                     settle(m.stamp_ns)
@@ -261,10 +282,13 @@ class _Converter:
                         frame = self._keypoint_frame(rec, m)
                         if frame.person:
                             waiting.append(frame)
-                    elif kind == "color" and self.o.detector is not None and m.seq % every == 0:
-                        frame = self._detector_frame(rec, m, self.o.detector)
-                        if frame.person:
-                            waiting.append(frame)
+                    elif kind == "color":
+                        if self.o.keyframes:  # bytes read in place later, or found again by a second pass
+                            self.color.append(m if m.offset >= 0 else m._replace(data=b""))
+                        if self.o.detector is not None and m.seq % every == 0:
+                            frame = self._detector_frame(rec, m, self.o.detector)
+                            if frame.person:
+                                waiting.append(frame)
                     elif kind == "info" and m.data[_AFTER_STAMP:] != last_info:
                         last_info = m.data[_AFTER_STAMP:]  # the same model as the last message is not decoded again
                         self._camera(rec.deserialize(m))
@@ -337,8 +361,8 @@ class _Converter:
             return IDENTITY
         return relative_clock(lines[0], lines[1])
 
-    def robot(self, db: RtabmapDatabase) -> tuple[RobotTrack, KeyframePoses]:
-        """Robot poses from the optimised keyframes and odometry; the keyframes used for the environment."""
+    def robot(self, db: RtabmapDatabase) -> RobotTrack:
+        """Robot poses from the optimised keyframes and odometry."""
         if not self.odometry:
             msg = f"{self.topics['odometry']}: no odometry messages; robot poses need them"
             raise ConvertError(msg)
@@ -351,21 +375,13 @@ class _Converter:
         keep = np.concatenate([[True], np.diff(stamps) > 0])  # strictly increasing stamps
         pose = np.array([p for _, p in self.odometry], dtype=np.float64)[keep]
         T_odom_base = transforms_from_quaternions(pose[:, :3], pose[:, 3:], self.topics["odometry"])
-        odom_t = stamps[keep] * 1e-9
-        nodes = db.nodes()
-        if nodes.ids.size == 0:
-            msg = f"{db.path}: the rtabmap database has no nodes with a pose"
-            raise ConvertError(msg)
-        opt = db.optimized_poses()
-        if opt is None:
+        keyframes, optimised = _keyframes(db)
+        if not optimised:
             self.warnings.append(
                 f"{db.path.name}: no optimised poses (Admin.opt_* empty: rtabmap did not shut down "
                 "cleanly); robot poses are odometry only and drift"
             )
-            fallback = KeyframePoses(nodes.ids, nodes.stamp_s, nodes.T_odom_base)
-            return robot_track(odom_t, T_odom_base, None), fallback
-        keyframes = keyframe_poses(nodes.ids, nodes.stamp_s, *opt)
-        return robot_track(odom_t, T_odom_base, keyframes), keyframes
+        return robot_track(stamps[keep] * 1e-9, T_odom_base, keyframes if optimised else None)
 
     def human(self, robot: RobotTrack, clock: ClockMap) -> tuple[HumanTrack, dict[str, Any]]:
         """The person's 3D track in `map` from the keypoint frames."""
@@ -435,17 +451,33 @@ class _Converter:
         human = HumanTrack(t=t_out, joints_map=j_out.astype(np.float32), conf=c_out, interpolated=filled)
         return human, stats
 
-    def environment(self, db: RtabmapDatabase, keyframes: KeyframePoses) -> tuple[PointCloud, Any, str]:
-        """Cloud from the keyframes, map from opt_map (else from the cloud)."""
-        pose = dict(zip(keyframes.ids.tolist(), keyframes.T_map_base, strict=True))
-        frames = ((pose[k.id], k.depth_m, k.rgb, k.calibration[0]) for k in db.keyframes(keyframes.ids))
-        cloud = keyframe_cloud(frames, self.o.cloud)
-        grid = db.optimized_map()
-        if grid is not None:
-            return cloud, grid, "opt_map"
-        params = db.parameters or self.rig.rtabmap_parameters
-        self.warnings.append("no Admin.opt_map: the occupancy map is rasterised from the cloud (Grid/* height limits)")
-        return cloud, map_from_cloud(cloud, GridParams.from_parameters(params)), "cloud"
+    def rear_keyframes(self, rec: Recording, clock: ClockMap, front_s: NDArrayF64) -> tuple[Keyframe, ...]:
+        """The rear colour images nearest the front keyframes' stamps, stamped in the front camera's clock."""
+        if not self.color or front_s.size == 0:
+            return ()
+        t_s = clock.apply(np.array([m.stamp_ns for m in self.color]) * 1e-9)
+        picked = np.unique(_nearest(t_s, front_s, _REAR_KEYFRAME_TOLERANCE_S))
+        chosen = [self.color[i] for i in picked.tolist()]
+        try:
+            return tuple(
+                Keyframe.at(float(t_s[i]), Camera.REAR, _jpeg_of(rec.deserialize(m), m))
+                for i, m in zip(picked.tolist(), self._with_bytes(rec, chosen), strict=True)
+            )
+        except ConvertError as err:  # an image encoding the keyframes cannot use costs them, not the sequence
+            self.warnings.append(f"no rear keyframe images: {err}")
+            return ()
+
+    def _with_bytes(self, rec: Recording, chosen: list[Message]) -> list[Message]:
+        """The chosen messages with their bytes: read in place, or found by a second pass over their topic."""
+        if all(m.offset >= 0 for m in chosen):
+            return chosen
+        wanted = {(m.source, m.bag_ns, m.stamp_ns): k for k, m in enumerate(chosen)}
+        out = list(chosen)
+        for m in rec.messages([self.topics["color"]]):
+            k = wanted.get((m.source, m.bag_ns, m.stamp_ns))
+            if k is not None:
+                out[k] = m
+        return out
 
     # --- report ----------------------------------------------------------------------------------------------
     def _drops(self, rec: Recording) -> dict[str, int]:
@@ -494,6 +526,7 @@ class _Converter:
         human_stats: dict[str, Any],
         map_from: str,
         cloud: PointCloud,
+        keyframes: tuple[Keyframe, ...],
     ) -> dict[str, Any]:
         gaps = np.array([fr.depth_gap_ns for fr in self.frames if fr.depth_gap_ns >= 0]) * 1e-6
         links = db.links()
@@ -525,6 +558,7 @@ class _Converter:
                 "parameters": {k: params[k] for k in sorted(params) if k.startswith(("Grid/", "Rtabmap/", "Reg/"))},
             },
             "environment": {"cloud_points": int(cloud.points_map.shape[0]), "map_from": map_from},
+            "keyframes": {c.value: sum(k.camera is c for k in keyframes) for c in Camera},
             "topics": self._topic_report(rec),
             "late_messages": rec.late,
             "tolerant_scan": self.o.tolerant,
@@ -538,14 +572,27 @@ class _Converter:
         hashes: dict[str, dict[str, Any]] = {}
         hasher = threading.Thread(target=_hash_inputs, args=([*self.bags, self.database], hashes), daemon=True)
         hasher.start()
-        with Recording(list(self.bags), tolerant=self.o.tolerant) as rec, RtabmapDatabase(self.database) as db:
-            self.stream(rec)
-            clock = self.clock()
-            robot, keyframes = self.robot(db)
-            human, human_stats = self.human(robot, clock)
-            cloud, grid, map_from = self.environment(db, keyframes)
-            report = self.report(rec, db, clock, robot, human_stats, map_from, cloud)
-            kind = rec.kind.value
+        # The environment needs only the database: it is built on a thread of its own beside the stream.
+        env_pool, stop = ThreadPoolExecutor(1), threading.Event()
+        try:
+            env = env_pool.submit(
+                _from_database, self.database, self.o.cloud, self.rig.rtabmap_parameters, self.o.keyframes, stop
+            )
+            with Recording(list(self.bags), tolerant=self.o.tolerant) as rec, RtabmapDatabase(self.database) as db:
+                self.stream(rec)
+                clock = self.clock()
+                robot = self.robot(db)
+                human, human_stats = self.human(robot, clock)
+                built = env.result()
+                self.warnings.extend(built.warnings)
+                db.warnings.extend(built.db_warnings)
+                front_s = np.array([k.stamp_s for k in built.front])
+                keyframes = (*built.front, *self.rear_keyframes(rec, clock, front_s))
+                report = self.report(rec, db, clock, robot, human_stats, built.map_from, built.cloud, keyframes)
+                kind = rec.kind.value
+        finally:
+            stop.set()  # on an error or Ctrl-C the cloud is not needed: stop after the current keyframe
+            env_pool.shutdown(wait=True, cancel_futures=True)
         hasher.join()
         meta = SequenceMeta(
             id=seq_id,
@@ -560,8 +607,137 @@ class _Converter:
             report=report,
             description=f"converted by realim from {', '.join(p.name for p in self.bags)} and {self.database.name}",
         )
-        seq = Sequence(meta=meta, human=human, robot=robot, grid=grid, cloud=cloud)
+        seq = Sequence(meta=meta, human=human, robot=robot, grid=built.grid, cloud=built.cloud, keyframes=keyframes)
         return _write(seq, self.out, force=self.o.force)
+
+
+def _keyframes(db: RtabmapDatabase) -> tuple[KeyframePoses, bool]:
+    """rtabmap's keyframes with their optimised poses, or their odometry poses (False) without Admin.opt_*.
+
+    Raises:
+        ConvertError: the database has no node with a pose.
+    """
+    nodes = db.nodes()
+    if nodes.ids.size == 0:
+        msg = f"{db.path}: the rtabmap database has no nodes with a pose"
+        raise ConvertError(msg)
+    opt = db.optimized_poses()
+    if opt is None:
+        return KeyframePoses(nodes.ids, nodes.stamp_s, nodes.T_odom_base), False
+    return keyframe_poses(nodes.ids, nodes.stamp_s, *opt), True
+
+
+@dataclass(frozen=True)
+class _FromDatabase:
+    """What the database alone gives (built beside the stream).
+
+    Attributes:
+        cloud: the environment cloud.
+        grid: the occupancy map.
+        map_from: "opt_map" or "cloud".
+        front: the front keyframe images, in time order.
+        warnings: the conversion's warnings.
+        db_warnings: the database's, after those of reading nodes and poses (which the main connection reports).
+    """
+
+    cloud: PointCloud
+    grid: OccupancyGrid
+    map_from: str
+    front: tuple[Keyframe, ...]
+    warnings: list[str]
+    db_warnings: list[str]
+
+
+def _from_database(
+    database: Path, params: CloudParams, rig_parameters: dict[str, str], keyframes_at_most: int, stop: threading.Event
+) -> _FromDatabase:
+    """Cloud from the keyframes, map from opt_map (else from the cloud), front keyframe images.
+
+    It runs on a thread of its own, so it opens its own connection to the database; once `stop` is set it
+    stops reading keyframes (its result is then not used).
+    """
+    with RtabmapDatabase(database) as db:
+        keyframes, _ = _keyframes(db)
+        seen = len(db.warnings)
+        pose = dict(zip(keyframes.ids.tolist(), keyframes.T_map_base, strict=True))
+        stored = itertools.takewhile(lambda _: not stop.is_set(), db.keyframes(keyframes.ids))
+        frames = ((pose[k.id], k.depth_m, k.rgb, k.calibration[0]) for k in stored)
+        cloud = keyframe_cloud(frames, params)
+        grid = db.optimized_map()
+        warnings = []
+        map_from = "opt_map"
+        if grid is None:
+            warnings.append("no Admin.opt_map: the occupancy map is rasterised from the cloud (Grid/* height limits)")
+            grid = map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig_parameters))
+            map_from = "cloud"
+        front = _front_keyframes(db, keyframes, keyframes_at_most)
+        return _FromDatabase(cloud, grid, map_from, front, warnings, db.warnings[seen:])
+
+
+def _front_keyframes(db: RtabmapDatabase, keyframes: KeyframePoses, at_most: int) -> tuple[Keyframe, ...]:
+    """rtabmap's keyframe images (JPEG as stored; re-encoded if stored otherwise), thinned in time."""
+    chosen = pick_keyframes(keyframes.stamp_s, KEYFRAME_GAP_S, at_most)
+    stamp_s = dict(zip(keyframes.ids.tolist(), keyframes.stamp_s.tolist(), strict=True))
+    out = []
+    for node_id, blob in db.images(keyframes.ids[chosen]):
+        try:
+            jpeg = blob if blob.startswith(JPEG_MAGIC) else _jpeg(decode_image(blob))
+        except CorruptBlobError as err:
+            db.warnings.append(f"rtabmap node {node_id}: image {err}; no keyframe image")
+            continue
+        out.append(Keyframe.at(stamp_s[node_id], Camera.FRONT, jpeg))
+    return tuple(out)
+
+
+def pick_keyframes(stamp_s: NDArrayF64, gap_s: float, at_most: int) -> NDArrayInt:
+    """Which images to keep: greedily at least `gap_s` apart in time, then thinned evenly to `at_most`.
+
+    Args:
+        stamp_s: (N,) increasing stamps, seconds.
+        gap_s: least time between two kept images, seconds.
+        at_most: most images kept.
+
+    Returns:
+        (K,) increasing indices into `stamp_s`, K <= at_most.
+    """
+    keep, last = [], -np.inf
+    for i, t in enumerate(stamp_s.tolist()):  # keyframes come at about 1 Hz: a few hundred at most
+        if t >= last + gap_s:
+            keep.append(i)
+            last = t
+    idx = np.array(keep, dtype=np.int64)
+    if idx.size <= at_most:
+        return idx
+    return idx[np.unique(np.linspace(0, idx.size - 1, at_most).round().astype(np.int64))]
+
+
+def _nearest(t_s: NDArrayF64, targets_s: NDArrayF64, tolerance_s: float) -> NDArrayInt:
+    """For each target, the index of the nearest stamp in `t_s` (any order), if within the tolerance."""
+    order = np.argsort(t_s, kind="stable")
+    sorted_s = t_s[order]
+    right = np.clip(np.searchsorted(sorted_s, targets_s), 0, sorted_s.size - 1)
+    left = np.clip(right - 1, 0, sorted_s.size - 1)
+    best = np.where(np.abs(sorted_s[left] - targets_s) <= np.abs(sorted_s[right] - targets_s), left, right)
+    close = np.abs(sorted_s[best] - targets_s) <= tolerance_s
+    return order[best[close]]
+
+
+def _jpeg(rgb: NDArrayU8) -> bytes:
+    """(H, W, 3) RGB -> JPEG bytes at `JPEG_QUALITY`."""
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        msg = "OpenCV could not encode a keyframe JPEG"
+        raise ConvertError(msg)
+    return buf.tobytes()
+
+
+def _jpeg_of(msg: Any, m: Message) -> bytes:
+    """A colour image message as JPEG: a compressed image's own JPEG payload, else encoded from its pixels."""
+    if m.msgtype == COMPRESSED:
+        data = bytes(msg.data)
+        if data.startswith(JPEG_MAGIC):
+            return data
+    return _jpeg(_rgb_of(msg, m))
 
 
 def _pose_of(pose: Any) -> tuple[float, ...]:
@@ -672,4 +848,12 @@ def convert_many(jobs: list[tuple[list[Path], Path, Path]], options: ConvertOpti
         return list(pool.map(_convert_job, per_job))
 
 
-__all__ = ["ConvertOptions", "convert_many", "convert_recording", "find_recording"]
+__all__ = [
+    "KEYFRAMES_PER_CAMERA",
+    "KEYFRAME_GAP_S",
+    "ConvertOptions",
+    "convert_many",
+    "convert_recording",
+    "find_recording",
+    "pick_keyframes",
+]

@@ -62,14 +62,15 @@ def png16_pixels(png: bytes | memoryview, rows: NDArrayInt, cols: NDArrayInt) ->
     lines = np.frombuffer(raw, dtype=np.uint8, count=last * stride).reshape(last, stride)
     filters = lines[:, 0].copy()
     filters[0] = _FILTER_NONE if filters[0] == _FILTER_UP else filters[0]  # Up on row 0 sees a zero row
-    if not np.isin(filters, (_FILTER_NONE, _FILTER_UP)).all():
+    none = filters == _FILTER_NONE
+    if not (none | (filters == _FILTER_UP)).all():
         return None
     # Up rows add the byte above (mod 256): a column's bytes are its running sum since the last None row.
     byte_cols = np.unique(np.concatenate([1 + 2 * cols, 2 + 2 * cols]))
-    sums = np.cumsum(lines[:, byte_cols], axis=0, dtype=np.uint8)
-    restart = np.maximum.accumulate(np.where(filters == _FILTER_NONE, np.arange(last), 0))
-    before = np.where((restart > 0)[:, None], sums[np.maximum(restart - 1, 0)], 0).astype(np.uint8)
-    values = sums - before
+    values = np.cumsum(lines[:, byte_cols], axis=0, dtype=np.uint8)
+    if none[1:].any():  # a None row restarts the sum (encoders that pick filters per row)
+        restart = np.maximum.accumulate(np.where(none, np.arange(last), 0))
+        values -= np.where((restart > 0)[:, None], values[np.maximum(restart - 1, 0)], 0).astype(np.uint8)
     hi = values[rows, np.searchsorted(byte_cols, 1 + 2 * cols)].astype(np.uint16)
     lo = values[rows, np.searchsorted(byte_cols, 2 + 2 * cols)].astype(np.uint16)
     return (hi << 8) | lo  # PNG stores 16-bit samples big-endian

@@ -14,12 +14,12 @@ from typing import Final
 import numpy as np
 
 from realim.errors import FormatError
-from realim.typing import NDArrayF64, NDArrayU8
+from realim.typing import NDArrayF64, NDArrayI64, NDArrayU8
 
 KEYFRAMES_DIR: Final = "keyframes"
 _NAME: Final = re.compile(r"^(?P<stamp>[^_]+)_(?P<camera>front|rear)\.jpe?g$", re.IGNORECASE)
 _NS_DIGITS: Final = 16  # an integer stamp this long is nanoseconds (seconds since 1970 have 10 digits)
-_JPEG_MAGIC: Final = b"\xff\xd8\xff"
+JPEG_MAGIC: Final = b"\xff\xd8\xff"  # start of image
 
 
 @unique
@@ -36,13 +36,18 @@ class KeyframeSet:
 
     Attributes:
         camera: which camera.
-        stamps: (K,) float64 header stamps, seconds since the epoch, increasing.
+        stamps_ns: (K,) int64 header stamps, nanoseconds since the epoch, increasing.
         paths: the K JPEG files.
     """
 
     camera: Camera
-    stamps: NDArrayF64
+    stamps_ns: NDArrayI64
     paths: tuple[Path, ...]
+
+    @property
+    def stamps(self) -> NDArrayF64:
+        """(K,) the stamps in seconds since the epoch."""
+        return self.stamps_ns.astype(np.float64) * 1e-9
 
     def nearest(self, stamp_s: float) -> int:
         """Index of the keyframe nearest in time to a stamp."""
@@ -54,36 +59,46 @@ class Keyframe:
     """One camera image kept with a sequence, as the camera's driver compressed it.
 
     Attributes:
-        stamp_s: the image's header stamp, seconds since the epoch.
+        stamp_ns: the image's header stamp, integer nanoseconds since the epoch (exact, as in the file name).
         camera: which camera took it.
         jpeg: the JPEG file's bytes.
     """
 
-    stamp_s: float
+    stamp_ns: int
     camera: Camera
     jpeg: bytes
 
     def __post_init__(self) -> None:
-        if not self.jpeg.startswith(_JPEG_MAGIC):
+        if not self.jpeg.startswith(JPEG_MAGIC):
             msg = f"keyframe {self.camera} at {self.stamp_s:.3f} s: not JPEG data (no FF D8 FF start of image)"
             raise FormatError(msg)
 
+    @classmethod
+    def at(cls, stamp_s: float, camera: Camera, jpeg: bytes) -> "Keyframe":
+        """A keyframe stamped in float seconds (rounded to the nanosecond)."""
+        return cls(round(stamp_s * 1e9), camera, jpeg)
+
+    @property
+    def stamp_s(self) -> float:
+        """The stamp in seconds since the epoch."""
+        return self.stamp_ns * 1e-9
+
     @property
     def name(self) -> str:
-        """Its path inside the sequence folder (integer nanoseconds keep the stamp exact)."""
-        return f"{KEYFRAMES_DIR}/{round(self.stamp_s * 1e9)}_{self.camera.value}.jpg"
+        """Its path inside the sequence folder."""
+        return f"{KEYFRAMES_DIR}/{self.stamp_ns}_{self.camera.value}.jpg"
 
 
-def parse_stamp(text: str, where: Path) -> float:
-    """A file-name stamp as seconds since the epoch.
+def parse_stamp_ns(text: str, where: Path) -> int:
+    """A file-name stamp as integer nanoseconds since the epoch.
 
     Raises:
         FormatError: the text is not a decimal number.
     """
     if re.fullmatch(r"\d+", text) and len(text) >= _NS_DIGITS:
-        return int(text) * 1e-9
+        return int(text)
     try:
-        return float(text)
+        return round(float(text) * 1e9)
     except ValueError as err:
         msg = f"{where}: stamp '{text}' is not a number; name keyframes <seconds>_<front|rear>.jpg"
         raise FormatError(msg) from err
@@ -96,18 +111,17 @@ def find_keyframes(sequence_dir: Path) -> dict[Camera, KeyframeSet]:
         FormatError: a keyframe's name has a stamp that is not a number.
     """
     folder = Path(sequence_dir) / KEYFRAMES_DIR
-    found: dict[Camera, list[tuple[float, Path]]] = {}
+    found: dict[Camera, list[tuple[int, Path]]] = {}
     if folder.is_dir():
         for path in sorted(folder.iterdir()):
             m = _NAME.match(path.name)
             if m is not None and path.is_file():
-                found.setdefault(Camera(m["camera"].lower()), []).append((parse_stamp(m["stamp"], path), path))
+                found.setdefault(Camera(m["camera"].lower()), []).append((parse_stamp_ns(m["stamp"], path), path))
     out: dict[Camera, KeyframeSet] = {}
     for camera, items in found.items():
         items.sort(key=lambda item: item[0])
-        out[camera] = KeyframeSet(
-            camera=camera, stamps=np.array([s for s, _ in items]), paths=tuple(p for _, p in items)
-        )
+        stamps_ns = np.array([s for s, _ in items], dtype=np.int64)
+        out[camera] = KeyframeSet(camera=camera, stamps_ns=stamps_ns, paths=tuple(p for _, p in items))
     return out
 
 

@@ -439,9 +439,9 @@ class SequenceReader:
         """The keyframe images of the `keyframes/` folder, by camera, then in time order (none if absent)."""
         found = find_keyframes(self.path)
         return tuple(
-            _read_keyframe(path, float(t), camera)
+            _read_keyframe(path, int(t), camera)
             for camera, frames in sorted(found.items())
-            for t, path in zip(frames.stamps, frames.paths, strict=True)
+            for t, path in zip(frames.stamps_ns, frames.paths, strict=True)
         )
 
     def load(self) -> Sequence:
@@ -450,9 +450,9 @@ class SequenceReader:
                         keyframes=self.keyframes)  # fmt: skip
 
 
-def _read_keyframe(path: Path, stamp_s: float, camera: Camera) -> Keyframe:
+def _read_keyframe(path: Path, stamp_ns: int, camera: Camera) -> Keyframe:
     try:
-        return Keyframe(stamp_s=stamp_s, camera=camera, jpeg=path.read_bytes())
+        return Keyframe(stamp_ns=stamp_ns, camera=camera, jpeg=path.read_bytes())
     except FormatError as err:
         msg = f"{path}: {err}"
         raise FormatError(msg) from err

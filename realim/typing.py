@@ -12,6 +12,7 @@ NDArrayInt = npt.NDArray[np.integer[Any]]
 NDArrayBool = npt.NDArray[np.bool_]
 NDArrayU8 = npt.NDArray[np.uint8]
 NDArrayI8 = npt.NDArray[np.int8]
+NDArrayI64 = npt.NDArray[np.int64]
 NDArrayStr = npt.NDArray[np.str_]
 
 __all__ = [

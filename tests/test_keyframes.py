@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from realim.errors import FormatError
-from realim.keyframes import Camera, find_keyframes, parse_stamp, read_jpeg
+from realim.keyframes import Camera, find_keyframes, parse_stamp_ns, read_jpeg
 
 
 def write_jpeg(path: Path, rgb: tuple[int, int, int]) -> None:
@@ -27,6 +27,7 @@ def test_keyframes_are_grouped_by_camera_and_sorted_by_stamp(tmp_path: Path) -> 
     rear = found[Camera.REAR]
     np.testing.assert_allclose(rear.stamps, [1700000000.5, 1700000002.5])
     assert [p.name for p in rear.paths] == ["1700000000500000000_rear.jpg", "1700000002.5_rear.jpg"]
+    assert rear.stamps_ns.tolist() == [1700000000500000000, 1700000002500000000]
     assert rear.nearest(1700000001.4) == 0 and rear.nearest(1700000001.6) == 1
     rgb = read_jpeg(rear.paths[1])
     assert rgb.shape == (48, 64, 3) and abs(int(rgb[..., 0].mean()) - 255) < 8 and rgb[..., 2].mean() < 8
@@ -41,7 +42,7 @@ def test_a_stamp_that_is_not_a_number_is_refused_in_one_line(tmp_path: Path) -> 
     (tmp_path / "keyframes" / "noon_rear.jpg").write_bytes(b"")
     with pytest.raises(FormatError, match=r"noon_rear\.jpg: stamp 'noon' is not a number"):
         find_keyframes(tmp_path)
-    assert parse_stamp("1700000000", tmp_path) == 1700000000.0
+    assert parse_stamp_ns("1700000000", tmp_path) == 1_700_000_000 * 10**9  # 10 digits: seconds
 
 
 def test_an_unreadable_jpeg_is_a_format_error(tmp_path: Path) -> None:

@@ -66,12 +66,13 @@ def jpeg(rgb: tuple[int, int, int]) -> bytes:
 def test_keyframes_are_stored_checksummed_and_read_back(sim_dataset: Path, tmp_path: Path) -> None:
     seq = read_sequence(first_sequence(sim_dataset))
     t0 = float(seq.human.t[0])
-    frames = (Keyframe(t0 + 1.25, Camera.REAR, jpeg((200, 0, 0))), Keyframe(t0 + 0.5, Camera.FRONT, jpeg((0, 0, 200))))
+    rear_ns = round(t0 * 1e9) + 1_250_000_001  # an odd nanosecond: names keep it exactly
+    frames = (Keyframe(rear_ns, Camera.REAR, jpeg((200, 0, 0))), Keyframe.at(t0 + 0.5, Camera.FRONT, jpeg((0, 0, 200))))
     out = write_sequence(replace(seq, keyframes=frames), tmp_path / "kf")
     assert validate_sequence(out) == []
     back = SequenceReader(out).keyframes
     assert [(k.camera, k.jpeg) for k in back] == [(Camera.FRONT, frames[1].jpeg), (Camera.REAR, frames[0].jpeg)]
-    assert abs(back[1].stamp_s - (t0 + 1.25)) < 1e-6  # integer-nanosecond names keep the stamp
+    assert back[1].stamp_ns == rear_ns and back[1].name == frames[0].name
     assert read_jpeg(out / back[1].name)[12, 16, 0] > 150  # the viewer decodes what was stored
     # a changed keyframe byte is caught by its checksum, naming the file
     damaged = out / back[0].name
@@ -81,7 +82,7 @@ def test_keyframes_are_stored_checksummed_and_read_back(sim_dataset: Path, tmp_p
 
 def test_keyframes_must_be_jpeg_and_names_stay_inside(sim_dataset: Path, tmp_path: Path) -> None:
     with pytest.raises(FormatError, match="not JPEG data"):
-        Keyframe(1.0, Camera.REAR, b"\x89PNG\r\n")
+        Keyframe(10**18, Camera.REAR, b"\x89PNG\r\n")
     seq_dir = tmp_path / "s"
     write_sequence(read_sequence(first_sequence(sim_dataset)), seq_dir)
     manifest = json.loads((seq_dir / "sequence.json").read_text())

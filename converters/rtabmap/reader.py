@@ -258,6 +258,17 @@ class RtabmapDatabase:
             self.warnings.append(f"rtabmap node {rows[0][0]}: calibration {err}")
             return []
 
+    def images(self, ids: NDArrayInt) -> Iterator[tuple[int, bytes]]:
+        """(node id, colour image as stored: JPEG, or PNG) of those of the given nodes that have one."""
+        for node_id in np.asarray(ids).tolist():
+            rows = self._query("SELECT image FROM Data WHERE id = ? AND image IS NOT NULL", (int(node_id),))
+            if not rows:
+                continue
+            try:
+                yield int(node_id), _blob(rows[0][0])
+            except CorruptBlobError as err:
+                self.warnings.append(f"rtabmap node {node_id}: image {err}; no keyframe image")
+
     def keyframes(self, ids: NDArrayInt, *, with_rgb: bool = True) -> Iterator[Keyframe]:
         """The sensor data of the given nodes, one at a time; undecodable ones are skipped with a warning."""
         for node_id in np.asarray(ids).tolist():

@@ -42,6 +42,13 @@ def _is_recording_folder(path: Path) -> bool:
     show_default=True,
     help="Recordings converted in parallel, one process each (recording folders).",
 )
+@click.option(
+    "--keyframes",
+    type=click.IntRange(min=0),
+    default=150,
+    show_default=True,
+    help="Keyframe images kept per camera for the viewer, at least 2 s apart (0: none).",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def convert(
     inputs: tuple[Path, ...],
@@ -56,6 +63,7 @@ def convert(
     detector: str | None,
     detector_weights: Path | None,
     jobs: int,
+    keyframes: int,
     quiet: bool,
 ) -> None:
     """Convert raw recordings (ROS1/ROS2 bags or MCAP + rtabmap database) into canonical sequences.
@@ -82,6 +90,7 @@ def convert(
         tolerant=tolerant,
         force=force,
         detector=load_detector(detector, detector_weights) if detector else None,
+        keyframes=keyframes,
         progress=not quiet,
     )
     folders = [p for p in inputs if _is_recording_folder(p)]

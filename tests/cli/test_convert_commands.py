@@ -40,12 +40,15 @@ def test_convert_files_and_folders(tmp_path: Path, tmp_path_factory) -> None:
     assert validate_path(out) == []
     manifest = yaml.safe_load((out / "sequence.json").read_text())
     assert (manifest["id"], manifest["building"], manifest["actor"]) == ("kl_f2_seq3", "kl", "a07")
+    assert manifest["report"]["keyframes"]["front"] > 0 and any((out / "keyframes").glob("*_rear.jpg"))
     again = CliRunner().invoke(cli, args)
     assert again.exit_code == 2 and "exists already, not overwriting" in again.stderr
     folder_out = tmp_path / "many"
-    result = CliRunner().invoke(cli, ["convert", str(rec), "-o", str(folder_out), "--rig", str(rig), "--quiet"])
+    result = CliRunner().invoke(
+        cli, ["convert", str(rec), "-o", str(folder_out), "--rig", str(rig), "--keyframes", "0", "--quiet"]
+    )
     assert result.exit_code == 0, result.output
-    assert validate_path(folder_out / SEQ) == []
+    assert validate_path(folder_out / SEQ) == [] and not (folder_out / SEQ / "keyframes").exists()
 
 
 def test_convert_usage_errors(tmp_path: Path, tmp_path_factory) -> None:

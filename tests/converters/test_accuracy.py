@@ -1,25 +1,26 @@
 """Converted sequences against the truth they were simulated from (issue: raw recordings, section 4)."""
 
 import json
+from pathlib import Path
 
 import pytest
 from raw_recordings import converted, recording
-from realim.converters.accuracy import compare_folders
+from realim.converters.accuracy import Accuracy, compare_folders
 
 
 @pytest.fixture(scope="module")
-def noise_free(tmp_path_factory: pytest.TempPathFactory):
+def noise_free(tmp_path_factory: pytest.TempPathFactory) -> Accuracy:
     return compare_folders(
         converted(tmp_path_factory, "noise_free"), recording(tmp_path_factory, "noise_free") / "truth"
     )
 
 
 @pytest.fixture(scope="module")
-def noisy(tmp_path_factory: pytest.TempPathFactory):
+def noisy(tmp_path_factory: pytest.TempPathFactory) -> Accuracy:
     return compare_folders(converted(tmp_path_factory, "noisy"), recording(tmp_path_factory, "noisy") / "truth")
 
 
-def test_joints_root_robot_and_map_with_exact_keypoints(noise_free) -> None:
+def test_joints_root_robot_and_map_with_exact_keypoints(noise_free: Accuracy) -> None:
     a = noise_free
     assert a.frames > 75 and a.coverage > 0.5  # 9 s of keypoints at 15 Hz
     assert a.mpjpe_mm <= 30.0
@@ -28,7 +29,9 @@ def test_joints_root_robot_and_map_with_exact_keypoints(noise_free) -> None:
     assert a.map_occupied_agreement >= 0.9
 
 
-def test_joints_and_root_with_detector_noise_and_a_clock_offset(noisy, tmp_path_factory) -> None:
+def test_joints_and_root_with_detector_noise_and_a_clock_offset(
+    noisy: Accuracy, tmp_path_factory: pytest.TempPathFactory
+) -> None:
     a = noisy
     assert a.mpjpe_mm <= 60.0 and a.root_path_mm <= 30.0
     assert a.robot_position_max_mm <= 20.0 and a.robot_heading_max_deg <= 0.5
@@ -36,7 +39,7 @@ def test_joints_and_root_with_detector_noise_and_a_clock_offset(noisy, tmp_path_
     assert report["clock"]["rear_offset_ms"] == pytest.approx(-25.0, abs=2.0)
 
 
-def test_accuracy_compares_against_an_independent_truth(tmp_path_factory) -> None:
+def test_accuracy_compares_against_an_independent_truth(tmp_path_factory: pytest.TempPathFactory) -> None:
     """The comparison itself: the truth against itself is exact, a shifted copy is off by the shift."""
     import shutil
 
@@ -51,7 +54,10 @@ def test_accuracy_compares_against_an_independent_truth(tmp_path_factory) -> Non
     import dataclasses
 
     shifted = dataclasses.replace(
-        truth, human=dataclasses.replace(truth.human, joints_map=truth.human.joints_map + np.float32([0.03, 0.0, 0.0]))
+        truth,
+        human=dataclasses.replace(
+            truth.human, joints_map=truth.human.joints_map + np.array([0.03, 0.0, 0.0], np.float32)
+        ),
     )
     out = tmp_path_factory.mktemp("shifted") / "s"
     write_sequence(shifted, out)
@@ -61,7 +67,9 @@ def test_accuracy_compares_against_an_independent_truth(tmp_path_factory) -> Non
     shutil.rmtree(out)
 
 
-def test_raw_roundtrip_converts_each_recording_once_and_compares(tmp_path, tmp_path_factory) -> None:
+def test_raw_roundtrip_converts_each_recording_once_and_compares(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
     """The README job's check: recordings under out/raw are converted into out/converted and compared."""
     from raw_recordings import SEQ, rig_of
     from realim.converters.accuracy import raw_roundtrip

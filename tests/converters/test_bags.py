@@ -58,6 +58,30 @@ def test_stamp_order_differs_from_receive_order(formats_recording: Path) -> None
     assert sorted(received) == stamped and rec.late == 0
 
 
+def test_direct_and_lazy_reads_match_rosbags(formats_recording: Path, faulty_recording: Path) -> None:
+    """realim reads uncompressed bags in place through the index; lazy topics come as a header prefix."""
+    from rosbags.highlevel import AnyReader
+
+    rig = rig_of("formats")
+    depth = rig.rear.depth.recorded_topic
+    for bags, in_place in (
+        (containers(formats_recording)["ros1"], True),
+        (sorted(faulty_recording.glob("*.bag")), False),
+    ):
+        with AnyReader(bags) as reader:
+            expected = [(c.topic, t, bytes(d)) for c, t, d in reader.messages()]
+        with Recording(bags) as rec:
+            assert [(m.topic, m.bag_ns, rec.payload(m)) for m in rec.messages(rec.topics)] == expected
+            lazy = list(rec.messages(rec.topics, lazy=[depth]))
+            assert [(m.topic, m.bag_ns, rec.payload(m)) for m in lazy] == expected
+            images = [m for m in lazy if m.topic == depth]
+            assert images and all((m.offset >= 0) == in_place for m in images)  # LZ4 chunks are read whole
+            assert all(m.offset < 0 for m in lazy if m.topic != depth)
+            first = rec.deserialize(images[0])
+            assert images[0].stamp_ns == first.header.stamp.sec * 10**9 + first.header.stamp.nanosec
+            assert images[0].seq == first.header.seq and len(first.data) > 1000
+
+
 def test_unindexed_and_truncated_bags(faulty_recording: Path, tmp_path: Path) -> None:
     active = next(faulty_recording.glob("*.bag.active"))
     before = sha(active)

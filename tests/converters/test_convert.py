@@ -6,15 +6,27 @@ import shutil
 import sqlite3
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 from raw_recordings import SEQ, converted, empty_bag, recording, rig_of
-from realim.converters.convert import ConvertOptions, convert_recording, find_recording
+from realim.converters.bags import Message
+from realim.converters.convert import (
+    KEYFRAME_GAP_S,
+    ConvertOptions,
+    _jpeg_of,
+    convert_recording,
+    find_recording,
+    pick_keyframes,
+)
 from realim.converters.rig import rig_to_dict
+from realim.converters.rosmsgs import RosVersion
 
 from realim.errors import ConvertError, OutputExistsError
+from realim.keyframes import Camera, find_keyframes, read_jpeg
 from realim.sequence import PoseSource, read_sequence
+from realim.sim.rosout import MessageFactory
 from realim.validate import validate_path
 
 
@@ -56,6 +68,7 @@ def test_every_container_converts_to_the_same_sequence(
     assert np.array_equal(other.human.t, ref.human.t)
     assert np.allclose(other.human.joints_map, ref.human.joints_map, equal_nan=True, atol=1e-4)
     assert np.allclose(other.robot.T_map_base, ref.robot.T_map_base, atol=1e-6)
+    assert [(k.name, k.jpeg) for k in other.keyframes] == [(k.name, k.jpeg) for k in ref.keyframes]
 
 
 def test_faults_are_found_and_reported(tmp_path_factory: pytest.TempPathFactory) -> None:
@@ -73,6 +86,63 @@ def test_faults_are_found_and_reported(tmp_path_factory: pytest.TempPathFactory)
     assert "no optimised poses" in text and "rasterised from the cloud" in text and "tolerant scan read" in text
     seq = read_sequence(out)
     assert (seq.robot.source == PoseSource.ODOMETRY).all()
+
+
+@pytest.mark.parametrize("name", ["formats", "faulty"])
+def test_keyframes_of_both_cameras(tmp_path_factory: pytest.TempPathFactory, name: str) -> None:
+    """Front: rtabmap's keyframe images, >= 2 s apart; rear: the rear image nearest each, in the front clock."""
+    out = converted(tmp_path_factory, name)
+    rig = rig_of(name)
+    seq = read_sequence(out)
+    front = sorted((k for k in seq.keyframes if k.camera is Camera.FRONT), key=lambda k: k.stamp_s)
+    rear = sorted((k for k in seq.keyframes if k.camera is Camera.REAR), key=lambda k: k.stamp_s)
+    with sqlite3.connect(recording(tmp_path_factory, name) / f"{SEQ}.db") as con:
+        node_s = np.array([r[0] for r in con.execute("SELECT stamp FROM Node WHERE stamp > 0 ORDER BY stamp")])
+        assert len(front) < len(node_s)  # thinned: rtabmap keeps about one node a second
+    front_s = np.array([k.stamp_s for k in front])
+    assert len(front) >= 2 and np.all(np.diff(front_s) >= KEYFRAME_GAP_S - 1e-6)
+    assert np.abs(front_s[:, None] - node_s[None, :]).min(axis=1).max() < 1e-6  # at node stamps
+    assert front_s[0] == pytest.approx(node_s[0], abs=1e-6)
+    # The simulator exposes both cameras at the same instants (the rear's 30 Hz includes the front's 15 Hz). The
+    # faulty rear clock runs 40 ms ahead: stamps left in the rear clock would miss by 40 - 33.3 ms at best.
+    rear_s = np.array([k.stamp_s for k in rear])
+    assert len(rear) == len(front)
+    assert np.abs(rear_s - front_s).max() < 3e-3
+    files = find_keyframes(out)
+    for camera, spec in ((Camera.FRONT, rig.front), (Camera.REAR, rig.rear)):
+        assert len(files[camera].paths) == len(front)
+        for path in files[camera].paths:
+            assert read_jpeg(path).shape == (spec.height, spec.width, 3)
+    report = json.loads((out / "sequence.json").read_text())["report"]
+    assert report["keyframes"] == {"rear": len(rear), "front": len(front)}
+    manifest = json.loads((out / "sequence.json").read_text())["files"]
+    assert {f"keyframes/{p.name}" for s in files.values() for p in s.paths} <= set(manifest)
+
+
+def test_keyframe_jpeg_of_raw_and_compressed_colour() -> None:
+    """A compressed image's JPEG is kept byte for byte; raw rgb8/bgr8 pixels are encoded (quality 90)."""
+    f = MessageFactory(RosVersion.ROS1)
+    rgb = np.zeros((24, 32, 3), np.uint8)
+    rgb[:, :16] = (255, 0, 0)  # left half red
+    for encoding, pixels in (("rgb8", rgb), ("bgr8", rgb[..., ::-1])):
+        msg = f.image(f.header(0, "cam"), np.ascontiguousarray(pixels), encoding)
+        jpeg = _jpeg_of(msg, Message("/c", "sensor_msgs/msg/Image", 0, 0, 0, b"", 0))
+        bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        assert bgr is not None and bgr.shape == (24, 32, 3)
+        left, right = bgr[:, :12].reshape(-1, 3).mean(axis=0), bgr[:, 20:].reshape(-1, 3).mean(axis=0)
+        assert np.allclose(left, (0, 0, 255), atol=10) and np.allclose(right, 0, atol=10)  # red stays on the left
+    original = cv2.imencode(".jpg", rgb)[1].tobytes()
+    msg = f.compressed_image(f.header(0, "cam"), "rgb8; jpeg compressed bgr8", original)
+    assert _jpeg_of(msg, Message("/c", "sensor_msgs/msg/CompressedImage", 0, 0, 0, b"", 0)) == original
+
+
+def test_keyframe_selection_is_spaced_and_capped() -> None:
+    stamps = np.cumsum(np.full(600, 0.9))  # keyframes every 0.9 s for 9 minutes
+    picked = pick_keyframes(stamps, 2.0, 1000)
+    assert picked[0] == 0 and np.all(np.diff(stamps[picked]) >= 2.0) and np.all(np.diff(stamps[picked]) < 2.0 + 0.9)
+    capped = pick_keyframes(stamps, 2.0, 50)
+    assert capped.size == 50 and set(capped.tolist()) <= set(picked.tolist())
+    assert pick_keyframes(stamps, 2.0, 0).size == 0
 
 
 def test_robustness_one_line_errors_and_nothing_left(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:

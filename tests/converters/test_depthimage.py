@@ -1,4 +1,6 @@
 import struct
+import zlib
+from typing import Any
 
 import cv2
 import numpy as np
@@ -17,7 +19,7 @@ DEPTH = (RNG.normal(2500, 400, (60, 80))).clip(0, 65535).astype(np.uint16)
 DEPTH[RNG.random(DEPTH.shape) < 0.05] = 0
 
 
-def compressed(png: bytes, fmt: str = DEPTH_FORMAT, header: bytes = COMPRESSED_DEPTH_HEADER):
+def compressed(png: bytes, fmt: str = DEPTH_FORMAT, header: bytes = COMPRESSED_DEPTH_HEADER) -> tuple[Any, str]:
     return F.compressed_image(F.header(0, "cam"), fmt, header + png), "sensor_msgs/msg/CompressedImage"
 
 
@@ -29,6 +31,32 @@ def test_partial_png_decode_matches_opencv() -> None:
     got = png16_pixels(adaptive, rows, cols)
     assert got is None or np.array_equal(got, DEPTH[rows, cols])
     assert png16_pixels(cv2.imencode(".png", DEPTH.astype(np.uint8))[1].tobytes(), rows, cols) is None  # 8-bit
+
+
+def _png(chunk_rows: list[bytes], width: int) -> bytes:
+    """A 16-bit grey PNG from already-filtered rows (filter byte + big-endian samples)."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", width, len(chunk_rows), 16, 0, 0, 0, 0)
+    body = chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"".join(chunk_rows))) + chunk(b"IEND", b"")
+    return b"\x89PNG\r\n\x1a\n" + body
+
+
+def test_partial_png_decode_with_none_rows_among_up_rows() -> None:
+    be = DEPTH.astype(">u2").view(np.uint8).reshape(DEPTH.shape[0], -1)
+    none_at = {0, 7, 8, 31}  # a None row restarts the running sum of the Up rows after it
+    rows_out = [
+        bytes([0]) + be[r].tobytes() if r in none_at else bytes([2]) + (be[r] - be[r - 1]).astype(np.uint8).tobytes()
+        for r in range(DEPTH.shape[0])
+    ]
+    png = _png(rows_out, DEPTH.shape[1])
+    whole = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert whole is not None and np.array_equal(whole, DEPTH)
+    rows, cols = RNG.integers(0, 60, 300), RNG.integers(0, 80, 300)
+    got = png16_pixels(png, rows, cols)
+    assert got is not None and np.array_equal(got, DEPTH[rows, cols])
 
 
 @pytest.mark.parametrize("fast", [True, False])

@@ -33,7 +33,7 @@ class CentreDetector:
         return kp, np.array([0.9], np.float32)
 
 
-def test_keypoints_from_a_detector_on_colour_images(tmp_path: Path, tmp_path_factory) -> None:
+def test_keypoints_from_a_detector_on_colour_images(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     rec = recording(tmp_path_factory, "formats")
     bags, db = find_recording(rec)
     rig = rig_of("formats")
@@ -60,7 +60,7 @@ def test_yolov8_needs_ultralytics_and_local_weights(tmp_path: Path) -> None:
             load_detector("yolov8", weights)
 
 
-def test_jobs_convert_recordings_in_parallel(tmp_path: Path, tmp_path_factory) -> None:
+def test_jobs_convert_recordings_in_parallel(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     rec = recording(tmp_path_factory, "formats")
     bags, db = find_recording(rec)
     jobs = []

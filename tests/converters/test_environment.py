@@ -15,7 +15,10 @@ def test_grid_from_cells_votes_per_cell() -> None:
     ground = np.array([[0.02, 0.02], [0.03, 0.01], [0.07, 0.02], [0.07, 0.03], [0.08, 0.04]])
     obstacles = np.array([[0.07, 0.02], [0.12, 0.02]])
     grid = grid_from_cells(ground, obstacles, 0.05, min_obstacle_share=0.5)
-    at = lambda x, y: int(grid.value_at(np.array([x, y])))  # noqa: E731
+
+    def at(x: float, y: float) -> int:
+        return int(grid.value_at(np.array([x, y])))
+
     assert at(0.02, 0.02) == FREE and at(0.07, 0.02) == FREE and at(0.12, 0.02) == OCCUPIED
     assert at(0.5, 0.5) == UNKNOWN
     assert grid_from_cells(ground, obstacles, 0.05).value_at(np.array([0.07, 0.02])) == OCCUPIED
@@ -39,9 +42,10 @@ def test_cloud_lies_on_the_building_and_maps_agree(tmp_path_factory: pytest.Temp
     mesh = make_building(spec.code, spec.seed, params=spec.params).mesh
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
-        o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32))
+        o3d.core.Tensor.from_numpy(np.asarray(mesh.vertices, np.float32)),
+        o3d.core.Tensor.from_numpy(np.asarray(mesh.faces, np.uint32)),
     )
-    dist = scene.compute_distance(o3d.core.Tensor(seq.cloud.points_map)).numpy()
+    dist = scene.compute_distance(o3d.core.Tensor.from_numpy(seq.cloud.points_map)).numpy()
     assert seq.cloud.points_map.shape[0] > 200  # 6 keyframes of a 160 x 120 camera, every 4th pixel
     assert np.quantile(dist, 0.95) < 0.05  # 95 % of points within 5 cm of the truth surfaces
     assert map_agreement(seq.grid, truth.grid) >= 0.9  # rtabmap's opt_map

@@ -1,5 +1,7 @@
 import copy
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -60,7 +62,7 @@ def test_scaling_keeps_the_field_of_view() -> None:
         (lambda d: d["cameras"]["front"].update(role="person"), r"cameras.front must have role 'slam'"),
     ],
 )
-def test_bad_profiles_are_refused_naming_the_field(edit, match: str) -> None:
+def test_bad_profiles_are_refused_naming_the_field(edit: Callable[[dict[str, Any]], None], match: str) -> None:
     doc = copy.deepcopy(rig_to_dict(load_rig()))
     edit(doc)
     with pytest.raises(ConvertError, match=match):

@@ -10,9 +10,9 @@ from realim.sim.rosout import MessageFactory
 
 def test_static_tree_merges_messages_and_keeps_one_of_two_parents() -> None:
     f = MessageFactory(RosVersion.ROS1)
-    A = se3(rot_z(0.3), [1.0, 0.0, 0.5])
-    B = se3(rot_z(-1.0), [0.1, 0.2, 0.0])
-    C = se3(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [0.0, 0.015, 0.0])
+    A = se3(rot_z(0.3), np.array([1.0, 0.0, 0.5]))
+    B = se3(rot_z(-1.0), np.array([0.1, 0.2, 0.0]))
+    C = se3(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), np.array([0.0, 0.015, 0.0]))
     tree = StaticTree()
     tree.add_message(f.tf([(0, "base_link", "cam_link", A)]))  # robot_state_publisher
     tree.add_message(
