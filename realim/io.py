@@ -8,6 +8,7 @@ import shutil
 import uuid
 import zipfile
 from collections.abc import Iterator, Mapping
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -176,3 +177,33 @@ def read_json(path: Path) -> Any:
     except json.JSONDecodeError as err:
         msg = f"{path}: not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})"
         raise FormatError(msg) from err
+
+
+def shipped_names(package: str) -> list[str]:
+    """Names of the JSON documents shipped in a data package ("realim.protocols"), without `.json`."""
+    return sorted(p.name.removesuffix(".json") for p in resources.files(package).iterdir() if p.name.endswith(".json"))
+
+
+def read_shipped_or_file(name_or_path: str | Path, package: str, what: str) -> tuple[Any, str]:
+    """A JSON document shipped in `package` by name, or a JSON file by path; and where it came from.
+
+    Args:
+        name_or_path: a shipped name ("realim-v1") or a file path.
+        package: the data package of the shipped documents.
+        what: what the documents are ("protocol"), for messages.
+
+    Returns:
+        The parsed document, and "protocol 'realim-v1'" or the file's path, to name it in messages.
+
+    Raises:
+        FormatError: neither a shipped name nor a readable JSON file.
+    """
+    text = str(name_or_path)
+    shipped = shipped_names(package)
+    if text in shipped:
+        doc = json.loads(resources.files(package).joinpath(f"{text}.json").read_text(encoding="utf-8"))
+        return doc, f"{what} '{text}'"
+    if not Path(text).is_file():
+        msg = f"no {what} '{text}': not a shipped {what} ({', '.join(shipped)}) nor a file"
+        raise FormatError(msg)
+    return read_json(Path(text)), text

@@ -4,12 +4,11 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from realim.errors import FormatError, ProtocolError
-from realim.io import read_json
+from realim.io import read_shipped_or_file, shipped_names
 from realim.schema import first_schema_error
 
 
@@ -165,8 +164,7 @@ def protocol_from_json(doc: Any, where: str = "protocol") -> Protocol:
 
 def builtin_protocols() -> list[str]:
     """Names of the protocols shipped with realim."""
-    folder = resources.files("realim").joinpath("protocols")
-    return sorted(p.name.removesuffix(".json") for p in folder.iterdir() if p.name.endswith(".json"))
+    return shipped_names("realim.protocols")
 
 
 def load_protocol(name_or_path: str | Path) -> Protocol:
@@ -175,16 +173,8 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     Raises:
         ProtocolError: unknown name, or the file is not a valid protocol.
     """
-    text = str(name_or_path)
-    if text in builtin_protocols():
-        resource = resources.files("realim").joinpath("protocols", f"{text}.json")
-        return protocol_from_json(json.loads(resource.read_text(encoding="utf-8")), where=f"protocol '{text}'")
-    path = Path(text)
-    if not path.is_file():
-        msg = f"no protocol '{text}': not a shipped protocol ({', '.join(builtin_protocols())}) nor a file"
-        raise ProtocolError(msg)
     try:
-        doc = read_json(path)
+        doc, where = read_shipped_or_file(name_or_path, "realim.protocols", "protocol")
     except FormatError as err:
         raise ProtocolError(str(err)) from err
-    return protocol_from_json(doc, where=str(path))
+    return protocol_from_json(doc, where=where)

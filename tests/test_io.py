@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from realim.errors import FormatError, OutputExistsError
-from realim.io import atomic_dir, atomic_file, read_json, read_npz, sha256_file, write_npz
+from realim.io import (
+    atomic_dir,
+    atomic_file,
+    read_json,
+    read_npz,
+    read_shipped_or_file,
+    sha256_file,
+    shipped_names,
+    write_npz,
+)
 
 
 def test_write_npz_is_byte_reproducible_and_numpy_readable(tmp_path: Path) -> None:
@@ -84,3 +93,19 @@ def test_read_json_reports_position(tmp_path: Path) -> None:
     (tmp_path / "a.json").write_text('{"a": 1,\n "b": }')
     with pytest.raises(FormatError, match=r"a.json: not valid JSON \(line 2"):
         read_json(tmp_path / "a.json")
+
+
+def test_shipped_documents_by_name_or_files_by_path(tmp_path: Path) -> None:
+    doc, where = read_shipped_or_file("realim-v1", "realim.protocols", "protocol")
+    assert doc["name"] == "realim-v1" and where == "protocol 'realim-v1'"
+    assert "realim-v1" in shipped_names("realim.protocols") and "paper" in shipped_names("realim.protocols")
+    mine = tmp_path / "mine.json"
+    mine.write_text('{"name": "mine"}')
+    assert read_shipped_or_file(mine, "realim.protocols", "protocol") == ({"name": "mine"}, str(mine))
+    with pytest.raises(
+        FormatError, match=r"no protocol 'nope': not a shipped protocol \(paper, realim-v1\) nor a file"
+    ):
+        read_shipped_or_file("nope", "realim.protocols", "protocol")
+    mine.write_text("{broken")
+    with pytest.raises(FormatError, match=r"mine\.json"):
+        read_shipped_or_file(mine, "realim.protocols", "protocol")

@@ -5,16 +5,14 @@ Shipped configs live in `realim/models/configs/`: `paper` (the authors' widths a
 other file works too; `"extends": NAME` starts from a shipped config and overrides only the fields it gives.
 """
 
-import json
 from dataclasses import asdict, dataclass, fields
 from enum import StrEnum, unique
-from importlib import resources
 from pathlib import Path
 from typing import Any, Final
 
 from realim.errors import FormatError, ModelError
 from realim.inputs import MapVariant
-from realim.io import read_json
+from realim.io import read_shipped_or_file, shipped_names
 
 CONFIG_FORMAT: Final = "realim-model-config"
 FORMAT_VERSION: Final = 1
@@ -279,8 +277,7 @@ def config_from_json(doc: Any, where: str = "config") -> ModelConfig:
 
 def builtin_configs() -> list[str]:
     """Names of the configs shipped with realim."""
-    folder = resources.files("realim.models").joinpath("configs")
-    return sorted(p.name.removesuffix(".json") for p in folder.iterdir() if p.name.endswith(".json"))
+    return shipped_names("realim.models.configs")
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -293,19 +290,10 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 def _document(name_or_path: str, seen: tuple[str, ...] = ()) -> tuple[dict[str, Any], str]:
     """The complete document of a shipped config or a config file, `extends` resolved; and where it is."""
-    if name_or_path in builtin_configs():
-        resource = resources.files("realim.models").joinpath("configs", f"{name_or_path}.json")
-        doc, where = json.loads(resource.read_text(encoding="utf-8")), f"config '{name_or_path}'"
-    else:
-        path = Path(name_or_path)
-        if not path.is_file():
-            msg = f"no model config '{name_or_path}': not a shipped config ({', '.join(builtin_configs())}) nor a file"
-            raise ModelError(msg)
-        try:
-            doc = read_json(path)
-        except FormatError as err:
-            raise ModelError(str(err)) from err
-        where = str(path)
+    try:
+        doc, where = read_shipped_or_file(name_or_path, "realim.models.configs", "model config")
+    except FormatError as err:
+        raise ModelError(str(err)) from err
     if not isinstance(doc, dict):
         msg = f"{where}: a model config must be a JSON object"
         raise ModelError(msg)

@@ -60,5 +60,5 @@ def test_extends_cycles_and_missing_files_are_refused(tmp_path: Path) -> None:
     b.write_text(json.dumps({"extends": str(a)}))
     with pytest.raises(ModelError, match="without cycles"):
         load_config(a)
-    with pytest.raises(ModelError, match="not a shipped config"):
+    with pytest.raises(ModelError, match="not a shipped model config"):
         load_config(tmp_path / "missing.json")
