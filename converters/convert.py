@@ -46,13 +46,13 @@ from realim.converters.rosmsgs import (
     camera_from_info,
     transforms_from_quaternions,
 )
-from realim.converters.rtabmap.codecs import CorruptBlobError, decode_image
+from realim.converters.rtabmap.codecs import Calibration, CorruptBlobError, decode_image
 from realim.converters.rtabmap.reader import RtabmapDatabase
 from realim.converters.tftree import StaticTree
 from realim.converters.timesync import IDENTITY, ClockMap, fit_floor, relative_clock
 from tqdm import tqdm
 
-from realim.camera import PinholeCamera
+from realim.camera import MountedCamera, PinholeCamera
 from realim.errors import ConvertError
 from realim.geometry import interpolate_poses
 from realim.io import refuse_existing, sha256_file
@@ -517,6 +517,14 @@ class _Converter:
             }
         return out
 
+    def mounted_cameras(self, front: MountedCamera | None) -> dict[str, MountedCamera]:
+        """The cameras to record: the rear as its camera_info and /tf_static give it, the front as rtabmap's."""
+        cameras = {"front": front} if front is not None else {}
+        if self.cameras:
+            T_base_optical = self.tree.lookup(self.rig.base_frame, self.camera_frame_id)
+            cameras["rear"] = MountedCamera(camera=self.cameras[-1], T_base_optical=T_base_optical)
+        return cameras
+
     def report(
         self,
         rec: Recording,
@@ -606,6 +614,7 @@ class _Converter:
             },
             report=report,
             description=f"converted by realim from {', '.join(p.name for p in self.bags)} and {self.database.name}",
+            cameras=self.mounted_cameras(built.front_camera),
         )
         seq = Sequence(meta=meta, human=human, robot=robot, grid=built.grid, cloud=built.cloud, keyframes=keyframes)
         return _write(seq, self.out, force=self.o.force)
@@ -644,6 +653,7 @@ class _FromDatabase:
     grid: OccupancyGrid
     map_from: str
     front: tuple[Keyframe, ...]
+    front_camera: MountedCamera | None
     warnings: list[str]
     db_warnings: list[str]
 
@@ -671,7 +681,27 @@ def _from_database(
             grid = map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig_parameters))
             map_from = "cloud"
         front = _front_keyframes(db, keyframes, keyframes_at_most)
-        return _FromDatabase(cloud, grid, map_from, front, warnings, db.warnings[seen:])
+        first = next(iter(db.keyframes(keyframes.ids[:1])), None)
+        camera = _mounted(first.calibration[0]) if first is not None and first.calibration else None
+        return _FromDatabase(cloud, grid, map_from, front, camera, warnings, db.warnings[seen:])
+
+
+def _mounted(cal: Calibration) -> MountedCamera | None:
+    """A keyframe's rtabmap camera model as the sequence records it (plumb-bob or no distortion only)."""
+    if cal.width <= 0 or cal.D.size not in {0, 5}:
+        return None
+    K = cal.K
+    k1, k2, p1, p2, k3 = (float(v) for v in cal.D) if cal.D.size else (0.0,) * 5
+    camera = PinholeCamera(
+        width=cal.width,
+        height=cal.height,
+        fx=float(K[0, 0]),
+        fy=float(K[1, 1]),
+        cx=float(K[0, 2]),
+        cy=float(K[1, 2]),
+        distortion=(k1, k2, p1, p2, k3),
+    )
+    return MountedCamera(camera=camera, T_base_optical=cal.T_base_optical)
 
 
 def _front_keyframes(db: RtabmapDatabase, keyframes: KeyframePoses, at_most: int) -> tuple[Keyframe, ...]:

@@ -1,6 +1,7 @@
 """Camera models: pinhole with OpenCV plumb-bob distortion, in the optical frame (z forward, x right, y down)."""
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,3 +77,54 @@ class PinholeCamera:
         else:
             xy = (pts.reshape(-1, 2) - [self.cx, self.cy]) / [self.fx, self.fy]
         return np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1).reshape(*uv.shape[:-1], 3)
+
+
+@dataclass(frozen=True, eq=False)
+class MountedCamera:
+    """A camera of the robot as a sequence records it: its model and where it sits on `base_link`.
+
+    Attributes:
+        camera: the colour stream's intrinsics (the aligned depth shares them).
+        T_base_optical: (4, 4) the optical frame (z forward, x right, y down) -> `base_link`, metres.
+    """
+
+    camera: PinholeCamera
+    T_base_optical: NDArrayF64
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, MountedCamera)
+            and self.camera == other.camera
+            and np.array_equal(self.T_base_optical, other.T_base_optical)
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # holds an array
+
+    def to_json(self) -> dict[str, Any]:
+        """Its `sequence.json` `cameras` entry."""
+        c = self.camera
+        return {
+            "width": c.width,
+            "height": c.height,
+            "fx": c.fx,
+            "fy": c.fy,
+            "cx": c.cx,
+            "cy": c.cy,
+            "distortion": list(c.distortion),
+            "T_base_optical": np.asarray(self.T_base_optical, dtype=np.float64).tolist(),
+        }
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> "MountedCamera":
+        """The record of a `sequence.json` `cameras` entry (the schema has checked its fields)."""
+        k1, k2, p1, p2, k3 = (float(v) for v in doc.get("distortion", (0.0,) * 5))
+        camera = PinholeCamera(
+            width=int(doc["width"]),
+            height=int(doc["height"]),
+            fx=float(doc["fx"]),
+            fy=float(doc["fy"]),
+            cx=float(doc["cx"]),
+            cy=float(doc["cy"]),
+            distortion=(k1, k2, p1, p2, k3),
+        )
+        return cls(camera=camera, T_base_optical=np.array(doc["T_base_optical"], dtype=np.float64))

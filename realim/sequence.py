@@ -9,6 +9,7 @@ from typing import Any, Final
 import numpy as np
 
 from realim import __version__
+from realim.camera import MountedCamera
 from realim.errors import FormatError
 from realim.io import atomic_dir, read_json, read_npz, sha256_file, write_json, write_npz
 from realim.keyframes import KEYFRAMES_DIR, Camera, Keyframe, find_keyframes
@@ -133,6 +134,7 @@ class SequenceMeta:
         source: provenance: kind, input files with sha256, simulator seed, ...
         report: conversion report: dropped frames, sync residuals, coverage, warnings.
         description: free text.
+        cameras: the robot's cameras ("front", "rear") with their intrinsics and mounts, where known.
     """
 
     id: str
@@ -144,6 +146,7 @@ class SequenceMeta:
     source: dict[str, Any] = field(default_factory=dict)
     report: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    cameras: dict[str, MountedCamera] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -224,6 +227,7 @@ def manifest_of(seq: Sequence, files: dict[str, dict[str, Any]]) -> dict[str, An
         "source": meta.source,
         "converter": {"name": "realim", "version": __version__},
         "report": meta.report,
+        **({"cameras": {k: v.to_json() for k, v in sorted(meta.cameras.items())}} if meta.cameras else {}),
     }
 
 
@@ -393,6 +397,7 @@ class SequenceReader:
             source=m.get("source", {}),
             report=m.get("report", {}),
             description=m.get("description", ""),
+            cameras={k: MountedCamera.from_json(v) for k, v in m.get("cameras", {}).items()},
         )
 
     def _arrays(self, name: str, keys: tuple[str, ...]) -> dict[str, np.ndarray]:

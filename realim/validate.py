@@ -252,7 +252,22 @@ def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
     problems.extend(_map_problems(folder, manifest))
     problems.extend(_cloud_problems(folder / sq.CLOUD_FILE, manifest))
     problems.extend(_array_description_problems(folder, manifest, loaded))
+    problems.extend(_camera_problems(folder / sq.MANIFEST, manifest))
     return problems
+
+
+def _camera_problems(path: Path, manifest: dict[str, Any]) -> Problems:
+    """Each recorded camera mount must be a rigid transform (the schema checks the fields' types)."""
+    cameras = manifest.get("cameras")
+    for name, doc in cameras.items() if isinstance(cameras, dict) else ():
+        T = np.array(doc.get("T_base_optical") if isinstance(doc, dict) else None, dtype=object)
+        if T.shape != (4, 4) or not all(isinstance(v, int | float) for v in T.flat):
+            continue  # reported by the schema
+        T = T.astype(np.float64)
+        if not np.isfinite(T).all() or np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 0:
+            yield Problem(path, f"cameras.{name}.T_base_optical", "must be finite with bottom row [0, 0, 0, 1]")
+        elif (err := float(rotation_error(T[:3, :3]))) > ROTATION_TOL:
+            yield Problem(path, f"cameras.{name}.T_base_optical", f"rotation not orthonormal (error {err:.2e})")
 
 
 def _split_problems(folder: Path, name: str, entry: dict[str, Any], ids: set[str], checksums: bool) -> Problems:

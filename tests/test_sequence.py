@@ -10,6 +10,7 @@ from realim.dataset import open_dataset
 from realim.errors import FormatError, OutputExistsError
 from realim.keyframes import Camera, Keyframe, read_jpeg
 from realim.sequence import SequenceReader, read_sequence, write_sequence
+from realim.sim.robot import SIM_IM_RIG
 from realim.validate import validate_sequence
 
 
@@ -33,6 +34,13 @@ def test_round_trip_is_lossless(sim_dataset: Path, tmp_path: Path) -> None:
     # the rewritten data files are byte-identical to the originals
     src = json.loads((first_sequence(sim_dataset) / "sequence.json").read_text())["files"]
     assert json.loads((out / "sequence.json").read_text())["files"] == src
+
+
+def test_simulated_sequences_record_both_cameras_as_mounted(sim_dataset: Path) -> None:
+    cameras = SequenceReader(first_sequence(sim_dataset)).meta.cameras
+    assert cameras == {"rear": SIM_IM_RIG.rear.mounted, "front": SIM_IM_RIG.front.mounted}
+    T = cameras["rear"].T_base_optical
+    assert T[2, 3] == pytest.approx(1.0) and T[:3, 2] @ [1.0, 0.0, 0.0] < -0.9  # 1 m up, looking backwards
 
 
 def test_write_refuses_to_overwrite(sim_dataset: Path, tmp_path: Path) -> None:

@@ -148,6 +148,18 @@ def cloud_nan(seq: Path) -> None:
     refresh_checksum(seq, "cloud.ply")
 
 
+def camera_skew(m: dict) -> None:
+    m["cameras"]["rear"]["T_base_optical"][0][0] *= 1.1
+
+
+def camera_bottom(m: dict) -> None:
+    m["cameras"]["front"]["T_base_optical"][3] = [0.0, 0.0, 1.0, 1.0]
+
+
+def camera_unknown_role(m: dict) -> None:
+    m["cameras"]["side"] = m["cameras"]["rear"]
+
+
 SEQUENCE_CASES: list[tuple[str, Breaker, str]] = [
     ("human t not finite", edit_npz("human.npz", human_t_nan), "1 stamps are not finite"),
     (
@@ -225,6 +237,9 @@ SEQUENCE_CASES: list[tuple[str, Breaker, str]] = [
     ("cloud not ply", edit_file("cloud.ply", lambda b: b"not a ply" + b), "not a PLY file"),
     ("cloud count", edit_manifest(cloud_count), "manifest arrays say"),
     ("arrays description", edit_manifest(arrays_desc), "arrays.robot.npz:t: describes float64 [1]"),
+    ("camera rotation", edit_manifest(camera_skew), "cameras.rear.T_base_optical: rotation not orthonormal"),
+    ("camera bottom row", edit_manifest(camera_bottom), "cameras.front.T_base_optical: must be finite with bottom"),
+    ("camera role", edit_manifest(camera_unknown_role), "'side' is not one of ['front', 'rear']"),
     ("human pickled", lambda s: np.savez(s / "human.npz", t=np.array([{}], dtype=object)), "pickled objects"),
 ]
 

@@ -13,7 +13,7 @@ from typing import Final
 import numpy as np
 from scipy import ndimage
 
-from realim.camera import PinholeCamera
+from realim.camera import MountedCamera, PinholeCamera
 from realim.errors import SimError
 from realim.geometry import invert, planar_pose, rot_z, se3, transform_points, wrap_angle
 from realim.maps import OCCUPIED_THRESH, OccupancyGrid
@@ -93,6 +93,11 @@ class CameraMount:
         """(4, 4) transform from the camera's optical frame (z forward, x right, y down) into `base_link`."""
         R = rot_z(self.yaw_rad) @ _R_BASE_LEVEL_OPTICAL @ _rot_x(self.tilt_up_rad) @ rot_z(self.roll_rad)
         return se3(R, np.asarray(self.xyz_base_m))
+
+    @property
+    def mounted(self) -> MountedCamera:
+        """The camera as a sequence records it."""
+        return MountedCamera(camera=self.camera, T_base_optical=self.T_base_optical)
 
 
 # The paper's rig: rear RealSense D435 colour 1280x720 @ 30 Hz, portrait, 5 deg up, facing back (depth clipped

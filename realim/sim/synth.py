@@ -17,7 +17,7 @@ from realim.sim.building import DEFAULT_BUILDINGS, Building, BuildingSpec, make_
 from realim.sim.bvh import Motion, load_motion, retarget_walk
 from realim.sim.floorplan import PlaceKind
 from realim.sim.gait import pose_walk
-from realim.sim.robot import person_in_view, simulate_robot
+from realim.sim.robot import SIM_IM_RIG, person_in_view, simulate_robot
 from realim.sim.walker import StyleCode, Walk, WalkerParams, simulate_walk
 from realim.splits import by_sequence, cross_building
 
@@ -193,6 +193,7 @@ def simulate_sequence(
         source=source,
         report=report,
         description=f"Sim-IM truth: {config.minutes:g} min in building {building.code}",
+        cameras={"rear": SIM_IM_RIG.rear.mounted, "front": SIM_IM_RIG.front.mounted},
     )
     return Sequence(meta=meta, human=human, robot=robot, grid=building.grid, cloud=cloud)
 

@@ -16,10 +16,10 @@ import numpy as np
 import viser
 
 from realim.errors import FormatError, ViewerError
+from realim.keyframes import Camera, read_jpeg
 from realim.protocol import load_protocol
 from realim.typing import NDArrayInt
 from realim.viewer.forecasts import Forecasts, horizon_table, load_forecasts, rank_windows
-from realim.keyframes import Camera, read_jpeg
 from realim.viewer.nodes import ColorMode, Layer, SequenceNodes
 from realim.viewer.panel import NO_WINDOW, Jump, Panel, Step, build_panel, info_markdown, parse_sort, window_option
 from realim.viewer.server import server_url, start_server, stop_server

@@ -22,7 +22,7 @@ from enum import StrEnum, unique
 import numpy as np
 import viser
 
-from realim.sim.robot import SIM_IM_RIG, CameraMount
+from realim.camera import MountedCamera
 from realim.skeleton import ROOT
 from realim.typing import NDArrayF32
 from realim.viewer import palette
@@ -117,9 +117,9 @@ class SequenceNodes:
         wxyz, xyz = wxyz_position(view.T_map_base[0])
         self.robot = scene.add_frame(f"{ROOT_NODE}/robot", axes_length=0.3, axes_radius=0.015, wxyz=wxyz,
                                      position=xyz)  # fmt: skip
-        for name, mount, rgb in (("rear_camera", SIM_IM_RIG.rear, palette.REAR_CAMERA_RGB),
-                                 ("front_camera", SIM_IM_RIG.front, palette.FRONT_CAMERA_RGB)):  # fmt: skip
-            self._add_frustum(scene, f"{ROOT_NODE}/robot/{name}", mount, rgb)
+        for role, rgb in (("rear", palette.REAR_CAMERA_RGB), ("front", palette.FRONT_CAMERA_RGB)):
+            if role in view.cameras:  # drawn only where the sequence records the camera
+                self._add_frustum(scene, f"{ROOT_NODE}/robot/{role}_camera", view.cameras[role], rgb)
         self.person_path = scene.add_line_segments(
             f"{ROOT_NODE}/person_path",
             polyline_segments(decimate_path(view.joints_map[:, ROOT].astype(np.float64), PATH_STEP_M)),
@@ -149,7 +149,7 @@ class SequenceNodes:
         self.frame = 0
 
     @staticmethod
-    def _add_frustum(scene: viser.SceneApi, name: str, mount: CameraMount, rgb: palette.RGB) -> None:
+    def _add_frustum(scene: viser.SceneApi, name: str, mount: MountedCamera, rgb: palette.RGB) -> None:
         fov, aspect = frustum_fov_aspect(mount.camera)
         wxyz, xyz = wxyz_position(mount.T_base_optical)
         scene.add_camera_frustum(name, fov, aspect, scale=FRUSTUM_SCALE_M, color=rgb, thickness=2.0,

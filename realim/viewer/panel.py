@@ -98,7 +98,7 @@ def info_markdown(view: SequenceView) -> str:
     cloud = f"{view.cloud.points_map.shape[0]:,} points"
     if view.cloud_stride > 1:
         cloud += f" (every {view.cloud_stride}th of {view.cloud_total:,})"
-    cams = "" if view.rig == "sim-im" else " (frustums use the Sim-IM rig's camera geometry)"
+    cams = "" if view.cameras else " (no camera calibration recorded: no frustums)"
     x0, x1, y0, y1 = view.grid.extent_m
     return (
         f"**{view.id}** · rig `{view.rig}`{cams}  \n"

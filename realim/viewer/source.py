@@ -7,13 +7,14 @@ from typing import Final
 
 import numpy as np
 
+from realim.camera import MountedCamera
 from realim.dataset import DATASET_FILE, DatasetReader, open_dataset
 from realim.errors import FormatError
 from realim.geometry import interpolate_poses
+from realim.keyframes import Camera, KeyframeSet, find_keyframes
 from realim.maps import OccupancyGrid
 from realim.sequence import MANIFEST, PointCloud, SequenceReader
 from realim.typing import NDArrayF32, NDArrayF64
-from realim.keyframes import Camera, KeyframeSet, find_keyframes
 from realim.viewer.scene import scene_origin
 from realim.viewer.timeline import Timeline
 
@@ -78,6 +79,7 @@ class SequenceView:
         cloud_stride: 1, or the stride that brings the cloud under the point budget.
         origin: (3,) float64 `map` point shown at the scene's origin, metres.
         keyframes: keyframe images per camera (empty without a keyframes/ folder).
+        cameras: the robot's cameras ("front", "rear") as the manifest records them (empty if it does not).
     """
 
     id: str
@@ -92,6 +94,7 @@ class SequenceView:
     cloud_stride: int
     origin: NDArrayF64
     keyframes: dict[Camera, KeyframeSet]
+    cameras: dict[str, MountedCamera]
 
 
 def load_view(folder: Path, *, max_points: int = MAX_POINTS) -> SequenceView:
@@ -131,4 +134,5 @@ def load_view(folder: Path, *, max_points: int = MAX_POINTS) -> SequenceView:
         cloud_stride=stride,
         origin=scene_origin(cloud.points_map, human.root_map),
         keyframes=find_keyframes(reader.path),
+        cameras=reader.meta.cameras,
     )

@@ -26,6 +26,7 @@ from realim.converters.rosmsgs import RosVersion
 from realim.errors import ConvertError, OutputExistsError
 from realim.keyframes import Camera, find_keyframes, read_jpeg
 from realim.sequence import PoseSource, read_sequence
+from realim.sim.recording import TRUTH_DIR
 from realim.sim.rosout import MessageFactory
 from realim.validate import validate_path
 
@@ -57,6 +58,19 @@ def test_output_is_a_valid_sequence_with_its_report(tmp_path_factory: pytest.Tem
     kinds = set(seq.robot.source.tolist())
     assert kinds <= {PoseSource.OPTIMISED_KEYFRAME, PoseSource.INTERPOLATED, PoseSource.ODOMETRY}
     assert (seq.robot.source == PoseSource.OPTIMISED_KEYFRAME).sum() == report["rtabmap"]["nodes"]
+
+
+def test_both_cameras_are_recorded_as_the_rig_mounts_them(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Rear from its camera_info and /tf_static, front from rtabmap's camera model: both as the truth has them."""
+    cameras = read_sequence(converted(tmp_path_factory, "formats")).meta.cameras
+    truth = read_sequence(recording(tmp_path_factory, "formats") / TRUTH_DIR).meta.cameras
+    rig = rig_of("formats")
+    assert set(cameras) == {"front", "rear"}
+    for role, spec in (("front", rig.front), ("rear", rig.rear)):
+        np.testing.assert_allclose(cameras[role].T_base_optical, truth[role].T_base_optical, atol=1e-6)
+        cam, want = cameras[role].camera, spec.intrinsics
+        assert (cam.width, cam.height) == (spec.width, spec.height)
+        np.testing.assert_allclose([cam.fx, cam.fy, cam.cx, cam.cy], [want.fx, want.fy, want.cx, want.cy], atol=1e-6)
 
 
 @pytest.mark.parametrize("container", ["ros2-sqlite3", "ros2-mcap", "mcap"])

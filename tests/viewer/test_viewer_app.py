@@ -1,5 +1,6 @@
 """The live viewer seen through a real websocket client: what arrives, what a step sends, what the panel does."""
 
+import json
 import shutil
 import socket
 import time
@@ -207,6 +208,31 @@ def test_play_and_step_buttons_move_the_timeline(open_app: Opener, sim_dataset: 
             click(probe, "Step", step)
             probe.receive()
     assert app.panel.frame.value == timeline.step_seconds(timeline.step_seconds(stopped_at, 1.0), 1.0) - 1
+
+
+def test_frustums_sit_where_the_manifest_mounts_the_cameras(
+    open_app: Opener, sim_dataset: Path, tmp_path: Path
+) -> None:
+    source = sim_dataset / open_dataset(sim_dataset).sequence_ids[0]
+    with connected(open_app(source)) as probe:
+        nodes = nodes_added(probe.messages)
+    rear = SequenceReader(source).meta.cameras["rear"]
+    assert "/map/robot/rear_camera" in nodes and "/map/robot/front_camera" in nodes
+    placed = [m for m in probe.messages if m["type"] == "SetPositionMessage" and m["name"] == "/map/robot/rear_camera"]
+    np.testing.assert_allclose(placed[-1]["position"], rear.T_base_optical[:3, 3], atol=1e-6)
+    # a sequence that does not record its cameras gets no frustums, and the panel says why
+    seq = tmp_path / "no-cameras"
+    shutil.copytree(source, seq)
+    manifest = json.loads((seq / "sequence.json").read_text())
+    del manifest["cameras"]
+    (seq / "sequence.json").write_text(json.dumps(manifest))
+    with connected(open_app(seq)) as probe:
+        nodes = nodes_added(probe.messages)
+        markdown = " ".join(
+            str(m["props"].get("_markdown", "")) for m in probe.messages if m["type"] == "GuiMarkdownMessage"
+        )
+    assert "/map/robot" in nodes and not any(name.endswith("_camera") for name in nodes)
+    assert "no camera calibration recorded" in markdown
 
 
 def test_keyframes_of_both_cameras_show_in_the_panel(open_app: Opener, sim_dataset: Path, tmp_path: Path) -> None:
