@@ -681,8 +681,8 @@ def _from_database(
             grid = map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig_parameters))
             map_from = "cloud"
         front = _front_keyframes(db, keyframes, keyframes_at_most)
-        first = next(iter(db.keyframes(keyframes.ids[:1])), None)
-        camera = _mounted(first.calibration[0]) if first is not None and first.calibration else None
+        models = db.first_calibration()  # the camera model only: no image decoded again
+        camera = _mounted(models[0]) if models else None
         return _FromDatabase(cloud, grid, map_from, front, camera, warnings, db.warnings[seen:])
 
 

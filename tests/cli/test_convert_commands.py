@@ -215,4 +215,5 @@ def test_a_corrupt_database_blob_skips_that_node_with_a_warning(
     assert result.exit_code == 0, result.output
     assert _digests(db) == before and validate_path(out) == []
     warnings = json.loads((out / "sequence.json").read_text())["report"]["warnings"]
-    assert f"rtabmap node {node}: depth PNG does not decode; node skipped" in warnings
+    assert warnings.count(f"rtabmap node {node}: depth PNG does not decode; node skipped") == 1
+    assert "front" in json.loads((out / "sequence.json").read_text())["cameras"]  # from the node's calibration
