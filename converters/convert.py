@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-import cv2
 import numpy as np
 from realim.converters.bags import Message, Recording, TopicInfo
 from realim.converters.depthimage import sample_depth
@@ -46,7 +45,7 @@ from realim.converters.rosmsgs import (
     camera_from_info,
     transforms_from_quaternions,
 )
-from realim.converters.rtabmap.codecs import Calibration, CorruptBlobError, decode_image
+from realim.converters.rtabmap.codecs import Calibration, CorruptBlobError, decode_image, encode_image
 from realim.converters.rtabmap.reader import RtabmapDatabase
 from realim.converters.tftree import StaticTree
 from realim.converters.timesync import IDENTITY, ClockMap, fit_floor, relative_clock
@@ -711,7 +710,7 @@ def _front_keyframes(db: RtabmapDatabase, keyframes: KeyframePoses, at_most: int
     out = []
     for node_id, blob in db.images(keyframes.ids[chosen]):
         try:
-            jpeg = blob if blob.startswith(JPEG_MAGIC) else _jpeg(decode_image(blob))
+            jpeg = blob if blob.startswith(JPEG_MAGIC) else encode_image(decode_image(blob), quality=JPEG_QUALITY)
         except CorruptBlobError as err:
             db.warnings.append(f"rtabmap node {node_id}: image {err}; no keyframe image")
             continue
@@ -752,22 +751,13 @@ def _nearest(t_s: NDArrayF64, targets_s: NDArrayF64, tolerance_s: float) -> NDAr
     return order[best[close]]
 
 
-def _jpeg(rgb: NDArrayU8) -> bytes:
-    """(H, W, 3) RGB -> JPEG bytes at `JPEG_QUALITY`."""
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    if not ok:
-        msg = "OpenCV could not encode a keyframe JPEG"
-        raise ConvertError(msg)
-    return buf.tobytes()
-
-
 def _jpeg_of(msg: Any, m: Message) -> bytes:
     """A colour image message as JPEG: a compressed image's own JPEG payload, else encoded from its pixels."""
     if m.msgtype == COMPRESSED:
         data = bytes(msg.data)
         if data.startswith(JPEG_MAGIC):
             return data
-    return _jpeg(_rgb_of(msg, m))
+    return encode_image(_rgb_of(msg, m), quality=JPEG_QUALITY)
 
 
 def _pose_of(pose: Any) -> tuple[float, ...]:
@@ -789,11 +779,11 @@ def _rgb_of(msg: Any, m: Message) -> NDArrayU8:
         rows = np.frombuffer(msg.data, np.uint8).reshape(int(msg.height), int(msg.step))
         pixels = rows[:, : 3 * int(msg.width)].reshape(int(msg.height), int(msg.width), 3)
         return np.ascontiguousarray(pixels[..., ::-1] if str(msg.encoding) == "bgr8" else pixels)
-    bgr = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
+    try:
+        return decode_image(bytes(msg.data))
+    except CorruptBlobError as err:
         text = f"{m.topic}: a colour image at stamp {m.stamp_ns} ns does not decode; the recording is corrupt"
-        raise ConvertError(text)
-    return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+        raise ConvertError(text) from err
 
 
 def _spread(values: np.ndarray) -> dict[str, float]:
