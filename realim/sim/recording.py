@@ -889,9 +889,15 @@ def record_sequence(
     with atomic_dir(folder) as tmp:
         recorder = _Recorder(tmp, truth, building, body, raw, seed)
         files = recorder.record(progress=progress)
-        write_sequence(truth, tmp / TRUTH_DIR)
+        write_sequence(_with_rig_cameras(truth, raw.rig), tmp / TRUTH_DIR)
         write_json(tmp / RECORDING_FILE, recorder.manifest(files))
     return folder
+
+
+def _with_rig_cameras(truth: Sequence, rig: RigProfile) -> Sequence:
+    """The truth with the cameras of the rig that recorded it (its resolution and mounts, not Sim-IM's default)."""
+    cameras = {"rear": mount_of(rig.rear).mounted, "front": mount_of(rig.front).mounted}
+    return dataclasses.replace(truth, meta=dataclasses.replace(truth.meta, cameras=cameras))
 
 
 def synth_raw(out: Path, config: SynthConfig, raw: RawConfig, *, progress: bool = True) -> Path:

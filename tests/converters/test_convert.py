@@ -71,6 +71,7 @@ def test_both_cameras_are_recorded_as_the_rig_mounts_them(tmp_path_factory: pyte
         cam, want = cameras[role].camera, spec.intrinsics
         assert (cam.width, cam.height) == (spec.width, spec.height)
         np.testing.assert_allclose([cam.fx, cam.fy, cam.cx, cam.cy], [want.fx, want.fy, want.cx, want.cy], atol=1e-6)
+        assert truth[role].camera == spec.camera  # the truth describes the rig that recorded it
 
 
 @pytest.mark.parametrize("container", ["ros2-sqlite3", "ros2-mcap", "mcap"])
