@@ -12,10 +12,10 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from realim.dataset import open_dataset
+from realim.benchmark.protocol import load_protocol
+from realim.benchmark.score import load_truth, score_prediction
+from realim.format.dataset import open_dataset
 from realim.models.baselines import predict_baseline
-from realim.protocol import load_protocol
-from realim.score import load_truth, score_prediction
 from realim.sim.synth import SynthConfig, synth_canonical
 
 METHODS = ("zero", "cv", "kalman")

@@ -23,11 +23,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from realim.converters.accuracy import compare_folders
-from realim.converters.bags import Recording
 from realim.converters.convert import find_recording
 
 from benchmarks.common import median_time
+from realim.raw.bags import Recording
+from realim.roundtrip import compare_folders
 from realim.sim.recording import RawConfig, synth_raw
 from realim.sim.synth import SynthConfig
 

@@ -24,16 +24,16 @@ import numpy as np
 import torch
 
 from benchmarks.common import median_time, pin_one_core
-from realim.dataset import DatasetReader, open_dataset
-from realim.inputs import MapVariant
+from realim.benchmark.inputs import MapVariant
+from realim.benchmark.prediction import Prediction
+from realim.benchmark.protocol import Protocol, load_protocol
+from realim.benchmark.score import Truth, load_truth, score_prediction
+from realim.format.dataset import DatasetReader, open_dataset
 from realim.models.baselines import predict_baseline
 from realim.models.config import ModelKind, load_config
 from realim.models.evaluation import near_places, subset, turning_windows
 from realim.models.network import Forecaster, InputSpec, count_parameters
 from realim.models.predictor import predict_checkpoint
-from realim.prediction import Prediction
-from realim.protocol import Protocol, load_protocol
-from realim.score import Truth, load_truth, score_prediction
 from realim.sim.building import DEFAULT_BUILDINGS, make_building
 from realim.sim.floorplan import PlaceKind
 

@@ -17,13 +17,13 @@ import tempfile
 from pathlib import Path
 
 from benchmarks.common import median_time, pin_one_core
-from realim.dataset import Split, open_dataset
+from realim.benchmark.prediction import write_prediction
+from realim.benchmark.protocol import load_protocol
+from realim.benchmark.windows import build_index
+from realim.format.dataset import Split, open_dataset
+from realim.format.sequence import SequenceReader
 from realim.models.baselines import predict_baseline
-from realim.prediction import write_prediction
-from realim.protocol import load_protocol
-from realim.sequence import SequenceReader
 from realim.sim.synth import SynthConfig, synth_canonical
-from realim.windows import build_index
 
 TARGET_WINDOWS = 10_000
 

@@ -14,8 +14,8 @@ import tempfile
 from pathlib import Path
 
 from benchmarks.common import median_time, pin_one_core
+from realim.format.validate import validate_path
 from realim.sim.synth import SynthConfig, synth_canonical
-from realim.validate import validate_path
 
 
 def main() -> None:

@@ -36,11 +36,11 @@ import numpy as np
 from viser import _messages
 
 from benchmarks.common import median_time, pin_one_core
-from realim.dataset import dataset_writer, open_dataset
+from realim.benchmark.prediction import write_prediction
+from realim.benchmark.protocol import load_protocol
+from realim.format.dataset import dataset_writer, open_dataset
+from realim.format.sequence import PointCloud, Sequence, read_sequence
 from realim.models.baselines import predict_baseline
-from realim.prediction import write_prediction
-from realim.protocol import load_protocol
-from realim.sequence import PointCloud, Sequence, read_sequence
 from realim.sim.synth import SynthConfig, synth_canonical
 from realim.viewer.browser import Page, chromium, chromium_available
 from realim.viewer.palette import PERSON_RGB

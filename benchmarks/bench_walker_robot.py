@@ -9,8 +9,8 @@ import time
 import numpy as np
 
 from benchmarks.common import pin_one_core
-from realim.maps import OccupancyGrid
-from realim.sequence import RobotTrack
+from realim.format.maps import OccupancyGrid
+from realim.format.sequence import RobotTrack
 from realim.sim.planner import grid_from_boxes
 from realim.sim.robot import person_in_view, person_reversals, simulate_robot
 from realim.sim.walker import StyleCode, Walk, simulate_walk, stationary

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from realim.dataset import open_dataset
+from realim.format.dataset import open_dataset
 from realim.sim.synth import SynthConfig, synth_canonical
 
 

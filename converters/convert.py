@@ -22,10 +22,9 @@ from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
-from realim.converters.bags import Message, Recording, TopicInfo
 from realim.converters.depthimage import sample_depth
 from realim.converters.detector import KeypointDetector
-from realim.converters.environment import CloudParams, GridParams, keyframe_cloud, map_from_cloud
+from realim.converters.environment import CloudParams, keyframe_cloud, map_from_cloud
 from realim.converters.lift import (
     LiftParams,
     bone_lengths_of,
@@ -38,27 +37,37 @@ from realim.converters.lift import (
     with_root,
 )
 from realim.converters.poses import KeyframePoses, keyframe_poses, robot_track
-from realim.converters.rig import RigProfile, Transport, load_rig, transport_topic
-from realim.converters.rosmsgs import (
+from realim.converters.tftree import StaticTree
+from realim.converters.timesync import IDENTITY, ClockMap, fit_floor, relative_clock
+from tqdm import tqdm
+
+from realim.errors import ConvertError
+from realim.format.camera import MountedCamera, PinholeCamera
+from realim.format.keyframes import JPEG_MAGIC, Camera, Keyframe
+from realim.format.maps import OccupancyGrid
+from realim.format.sequence import (
+    HumanTrack,
+    PointCloud,
+    PoseSource,
+    RobotTrack,
+    Sequence,
+    SequenceMeta,
+    write_sequence,
+)
+from realim.format.skeleton import ROOT, Joint
+from realim.geometry import interpolate_poses
+from realim.io import refuse_existing, sha256_file
+from realim.raw.bags import Message, Recording, TopicInfo
+from realim.raw.rig import RigProfile, Transport, load_rig, transport_topic
+from realim.raw.rosmsgs import (
     KEYPOINTS_TYPE,
     TFMESSAGE,
     camera_from_info,
     transforms_from_quaternions,
 )
-from realim.converters.rtabmap.codecs import Calibration, CorruptBlobError, decode_image, encode_image
-from realim.converters.rtabmap.reader import RtabmapDatabase
-from realim.converters.tftree import StaticTree
-from realim.converters.timesync import IDENTITY, ClockMap, fit_floor, relative_clock
-from tqdm import tqdm
-
-from realim.camera import MountedCamera, PinholeCamera
-from realim.errors import ConvertError
-from realim.geometry import interpolate_poses
-from realim.io import refuse_existing, sha256_file
-from realim.keyframes import JPEG_MAGIC, Camera, Keyframe
-from realim.maps import OccupancyGrid
-from realim.sequence import HumanTrack, PointCloud, PoseSource, RobotTrack, Sequence, SequenceMeta, write_sequence
-from realim.skeleton import ROOT, Joint
+from realim.raw.rtabmap.codecs import Calibration, CorruptBlobError, decode_image, encode_image
+from realim.raw.rtabmap.grid import GridParams
+from realim.raw.rtabmap.reader import RtabmapDatabase
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayU8
 
 IMAGE: Final = "sensor_msgs/msg/Image"

@@ -14,9 +14,9 @@ from typing import Any, Final
 import cv2
 import numpy as np
 from realim.converters.lift import window_pixels
-from realim.converters.rtabmap.codecs import PNG_MAGIC
 
 from realim.errors import ConvertError
+from realim.raw.rtabmap.codecs import PNG_MAGIC
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayFloat, NDArrayInt
 
 IMAGE: Final = "sensor_msgs/msg/Image"

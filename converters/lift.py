@@ -18,8 +18,8 @@ from typing import Final
 
 import numpy as np
 
-from realim.camera import PinholeCamera
-from realim.skeleton import ROOT, Joint, hip_center
+from realim.format.camera import PinholeCamera
+from realim.format.skeleton import ROOT, Joint, hip_center
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt
 
 COCO: Final = 17

@@ -13,8 +13,8 @@ from typing import Final
 import numpy as np
 
 from realim.errors import ConvertError
+from realim.format.sequence import PoseSource, RobotTrack
 from realim.geometry import interpolate_poses, invert
-from realim.sequence import PoseSource, RobotTrack
 from realim.typing import NDArrayF64, NDArrayInt
 
 KEYFRAME_MATCH_S: Final = 1e-3  # an odometry stamp this close to a node stamp is that keyframe's pose

@@ -9,9 +9,9 @@ keeps the first.
 from typing import Any
 
 import numpy as np
-from realim.converters.rosmsgs import transforms_from_quaternions
 
 from realim.errors import ConvertError
+from realim.raw.rosmsgs import transforms_from_quaternions
 from realim.typing import NDArrayF64
 
 

@@ -10,17 +10,17 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from realim.dataset import DatasetReader, open_dataset
+from realim.benchmark.prediction import Prediction, write_prediction
+from realim.benchmark.protocol import Protocol, load_protocol
+from realim.benchmark.score import format_table, score_file
 from realim.errors import FormatError
-from realim.info import format_summaries, summarize
+from realim.format.dataset import DatasetReader, open_dataset
+from realim.format.info import format_summaries, summarize
+from realim.format.validate import validate_path
 from realim.io import save_json
 from realim.models.baselines import predict_baseline
-from realim.prediction import Prediction, write_prediction
-from realim.protocol import Protocol, load_protocol
-from realim.score import format_table, score_file
 from realim.sim.recording import RawConfig
 from realim.sim.synth import SynthConfig, synth_canonical
-from realim.validate import validate_path
 
 Echo = Callable[[str], None]
 
@@ -127,7 +127,7 @@ def _predict(method: str, ds: DatasetReader, protocol: Protocol) -> Prediction:
 
 
 def _raw_roundtrip(work: Path, config: DemoConfig, echo: Echo) -> None:
-    from realim.converters.accuracy import raw_roundtrip
+    from realim.roundtrip import raw_roundtrip
 
     for name, accuracy in raw_roundtrip(work, config.raw, config.recorder, progress=True).items():
         a = accuracy.as_dict()

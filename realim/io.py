@@ -180,7 +180,7 @@ def read_json(path: Path) -> Any:
 
 
 def shipped_names(package: str) -> list[str]:
-    """Names of the JSON documents shipped in a data package ("realim.protocols"), without `.json`."""
+    """Names of the JSON documents shipped in a data package ("realim.benchmark.protocols"), without `.json`."""
     return sorted(p.name.removesuffix(".json") for p in resources.files(package).iterdir() if p.name.endswith(".json"))
 
 

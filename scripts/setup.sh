@@ -30,5 +30,5 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade "pip>=24"
 echo "setup: installing realim and its dependencies into .venv"
-.venv/bin/python -m pip install -q -c constraints.txt -e '.[dev,models]'
+.venv/bin/python -m pip install -q -c constraints.txt -e '.[all,dev]'
 echo "setup: done ($(.venv/bin/realim --version))"

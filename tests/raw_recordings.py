@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Final
 
 import pytest
-from realim.converters.rig import RigProfile, load_rig, scaled_rig
 
+from realim.raw.rig import RigProfile, load_rig, scaled_rig
 from realim.sim.keypoints import NOISE_FREE, KeypointModel
 from realim.sim.recording import RawConfig, synth_raw
 from realim.sim.synth import SynthConfig
@@ -94,8 +94,9 @@ def converted(factory: pytest.TempPathFactory, name: str, container: str = "ros1
 
 def empty_bag(path: Path, rig: RigProfile) -> Path:
     """A ROS1 bag with the rig's keypoint and rear depth connections but no messages (a recorder stopped at once)."""
-    from realim.converters.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
     from rosbags.rosbag1 import Writer
+
+    from realim.raw.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
 
     with Writer(path) as w:
         for topic, msgtype in (

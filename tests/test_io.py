@@ -96,16 +96,18 @@ def test_read_json_reports_position(tmp_path: Path) -> None:
 
 
 def test_shipped_documents_by_name_or_files_by_path(tmp_path: Path) -> None:
-    doc, where = read_shipped_or_file("realim-v1", "realim.protocols", "protocol")
+    doc, where = read_shipped_or_file("realim-v1", "realim.benchmark.protocols", "protocol")
     assert doc["name"] == "realim-v1" and where == "protocol 'realim-v1'"
-    assert "realim-v1" in shipped_names("realim.protocols") and "paper" in shipped_names("realim.protocols")
+    assert "realim-v1" in shipped_names("realim.benchmark.protocols") and "paper" in shipped_names(
+        "realim.benchmark.protocols"
+    )
     mine = tmp_path / "mine.json"
     mine.write_text('{"name": "mine"}')
-    assert read_shipped_or_file(mine, "realim.protocols", "protocol") == ({"name": "mine"}, str(mine))
+    assert read_shipped_or_file(mine, "realim.benchmark.protocols", "protocol") == ({"name": "mine"}, str(mine))
     with pytest.raises(
         FormatError, match=r"no protocol 'nope': not a shipped protocol \(paper, realim-v1\) nor a file"
     ):
-        read_shipped_or_file("nope", "realim.protocols", "protocol")
+        read_shipped_or_file("nope", "realim.benchmark.protocols", "protocol")
     mine.write_text("{broken")
     with pytest.raises(FormatError, match=r"mine\.json"):
-        read_shipped_or_file(mine, "realim.protocols", "protocol")
+        read_shipped_or_file(mine, "realim.benchmark.protocols", "protocol")

@@ -79,8 +79,8 @@ def convert(
     """
     from realim.converters.convert import ConvertOptions, convert_many, convert_recording, find_recording
     from realim.converters.detector import load_detector
-    from realim.converters.rig import load_rig
     from realim.errors import ConvertError
+    from realim.raw.rig import load_rig
 
     options = ConvertOptions(
         rig=load_rig(rig),
@@ -126,7 +126,7 @@ def inspect(paths: tuple[Path, ...], as_json: bool, tolerant: bool) -> None:
     Example:
         realim inspect run3_0.bag run3.db
     """
-    from realim.converters.inspect import format_inspection, inspect_path
+    from realim.raw.inspect import format_inspection, inspect_path
 
     summaries = [inspect_path(p, tolerant=tolerant) for p in paths]
     if as_json:

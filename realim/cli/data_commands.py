@@ -21,7 +21,7 @@ def validate(path: Path, no_checksums: bool) -> None:
     Example:
         realim validate demo/sim-im
     """
-    from realim.validate import validate_path
+    from realim.format.validate import validate_path
 
     problems = validate_path(path, checksums=not no_checksums)
     for problem in problems:
@@ -42,7 +42,7 @@ def info(path: Path, as_json: bool) -> None:
     Example:
         realim info demo/sim-im
     """
-    from realim.info import format_summaries, summaries_json, summarize
+    from realim.format.info import format_summaries, summaries_json, summarize
 
     summaries = summarize(path)
     if as_json:

@@ -70,9 +70,9 @@ def train(
     """
     from dataclasses import replace
 
+    from realim.benchmark.protocol import load_protocol
     from realim.models.config import ModelKind, load_config
     from realim.models.training import TrainRequest, train_model
-    from realim.protocol import load_protocol
 
     config = load_config(config_name)
     if epochs is not None:

@@ -21,7 +21,7 @@ dataset_option = click.option("--dataset", "dataset_path", type=existing_path, r
 
 
 def map_option(help_text: str, default: str | None = None) -> Callable[[FC], FC]:
-    """`--map full|partial|unknown`: which local map (realim.inputs.MapVariant) a command feeds."""
+    """`--map full|partial|unknown`: which local map (realim.benchmark.inputs.MapVariant) a command feeds."""
     choice = click.Choice(["full", "partial", "unknown"])
     return click.option("--map", "map_variant", type=choice, default=default, show_default=default is not None,
                         help=help_text)  # fmt: skip
@@ -42,7 +42,7 @@ def splits() -> None:
 @click.argument("dataset_path", type=existing_path)
 def splits_list(dataset_path: Path) -> None:
     """Print each split of a dataset with its set sizes."""
-    from realim.dataset import open_dataset
+    from realim.format.dataset import open_dataset
 
     ds = open_dataset(dataset_path)
     for name in ds.split_names:
@@ -56,7 +56,7 @@ def splits_list(dataset_path: Path) -> None:
 @click.argument("split_file", type=existing_path)
 def splits_check(dataset_path: Path, split_file: Path) -> None:
     """Check a split file against a dataset (schema, known sequences, disjoint sets)."""
-    from realim.dataset import open_dataset
+    from realim.format.dataset import open_dataset
 
     split = open_dataset(dataset_path).split(str(split_file))
     click.echo(
@@ -82,9 +82,9 @@ def splits_make(
     dataset_path: Path, kind: str, test_buildings: tuple[str, ...], seed: int, val_fraction: float, out: Path
 ) -> None:
     """Write a new split file for a dataset (the dataset itself is never modified)."""
-    from realim.dataset import open_dataset
+    from realim.benchmark.splits import authors_realim, by_sequence, cross_building
+    from realim.format.dataset import open_dataset
     from realim.io import save_json
-    from realim.splits import authors_realim, by_sequence, cross_building
 
     ds = open_dataset(dataset_path)
     ids = ds.sequence_ids
@@ -115,9 +115,9 @@ def windows(dataset_path: Path, split: str, set_name: str, protocol: str, map_va
     Example:
         realim windows --dataset realim-demo/sim-im --split default --set test -o test-inputs.npz
     """
-    from realim.dataset import open_dataset
-    from realim.inputs import MapVariant, WindowDataset, export_inputs
-    from realim.protocol import load_protocol
+    from realim.benchmark.inputs import MapVariant, WindowDataset, export_inputs
+    from realim.benchmark.protocol import load_protocol
+    from realim.format.dataset import open_dataset
 
     proto = load_protocol(protocol)
     ds = open_dataset(dataset_path)
@@ -162,16 +162,16 @@ def predict(method: str | None, checkpoint: Path | None, dataset_path: Path, spl
     if map_variant is not None and checkpoint is None:
         msg = "--map goes with --checkpoint (baselines read no map)"
         raise click.UsageError(msg)
-    from realim.dataset import open_dataset
+    from realim.benchmark.prediction import write_prediction
+    from realim.benchmark.protocol import load_protocol
+    from realim.format.dataset import open_dataset
     from realim.io import refuse_existing
-    from realim.prediction import write_prediction
-    from realim.protocol import load_protocol
 
     refuse_existing(out)  # before minutes of forecasting, not after
     proto = load_protocol(protocol)
     ds = open_dataset(dataset_path)
     if checkpoint is not None:
-        from realim.inputs import MapVariant
+        from realim.benchmark.inputs import MapVariant
         from realim.models.predictor import predict_checkpoint
 
         variant = None if map_variant is None else MapVariant(map_variant)
@@ -201,10 +201,10 @@ def score(
     Example:
         realim score cv.npz --dataset realim-demo/sim-im --split default --json cv-score.json
     """
-    from realim.dataset import open_dataset
+    from realim.benchmark.protocol import load_protocol
+    from realim.benchmark.score import format_table, score_file
+    from realim.format.dataset import open_dataset
     from realim.io import save_json
-    from realim.protocol import load_protocol
-    from realim.score import format_table, score_file
 
     proto = load_protocol(protocol)
     result = score_file(prediction, open_dataset(dataset_path), split, set_name, proto)

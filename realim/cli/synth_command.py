@@ -132,7 +132,7 @@ def synth(
         synth_canonical(canonical_out, config, progress=not quiet)
         click.echo(f"wrote {canonical_out}: {count} sequences in {config.buildings} buildings")
         return
-    from realim.converters.rig import load_rig
+    from realim.raw.rig import load_rig
     from realim.sim.keypoints import KeypointModel
     from realim.sim.recording import RawConfig, parse_formats, synth_raw
     from realim.sim.rosout import Compression

@@ -9,13 +9,13 @@ from enum import StrEnum, unique
 
 import numpy as np
 
-from realim.dataset import DatasetReader
+from realim.benchmark.prediction import Prediction, make_metadata
+from realim.benchmark.protocol import Protocol
+from realim.benchmark.windows import split_index
 from realim.errors import ProtocolError
-from realim.prediction import Prediction, make_metadata
-from realim.protocol import Protocol
-from realim.skeleton import ROOT
+from realim.format.dataset import DatasetReader
+from realim.format.skeleton import ROOT
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
-from realim.windows import split_index
 
 
 @unique

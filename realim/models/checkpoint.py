@@ -20,12 +20,12 @@ import torch
 from torch import Tensor
 
 from realim import __version__
-from realim.dataset import DatasetReader
+from realim.benchmark.protocol import Protocol
 from realim.errors import ModelError
+from realim.format.dataset import DatasetReader
 from realim.io import sha256_file
 from realim.models.config import ModelConfig, ModelKind, config_from_json
 from realim.models.network import Forecaster, InputSpec, count_parameters
-from realim.protocol import Protocol
 
 CHECKPOINT_FORMAT: Final = "realim-checkpoint"
 FORMAT_VERSION: Final = 1

@@ -10,8 +10,8 @@ from enum import StrEnum, unique
 from pathlib import Path
 from typing import Any, Final
 
+from realim.benchmark.inputs import MapVariant
 from realim.errors import FormatError, ModelError
-from realim.inputs import MapVariant
 from realim.io import read_shipped_or_file, shipped_names
 
 CONFIG_FORMAT: Final = "realim-model-config"

@@ -10,12 +10,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from realim.prediction import Prediction
-from realim.protocol import Protocol
-from realim.score import Truth
-from realim.skeleton import ROOT
+from realim.benchmark.prediction import Prediction
+from realim.benchmark.protocol import Protocol
+from realim.benchmark.score import Truth
+from realim.benchmark.windows import actor_yaw
+from realim.format.skeleton import ROOT
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat
-from realim.windows import actor_yaw
 
 
 def turn_angle_deg(history_map: NDArrayFloat, future_map: NDArrayFloat, protocol: Protocol) -> NDArrayF64:
@@ -73,7 +73,7 @@ def near_places(future_map: NDArrayFloat, places_xy_m: NDArrayFloat, radius_m: f
 
 
 def subset(pred: Prediction, truth: Truth, mask: NDArrayBool) -> tuple[Prediction, Truth]:
-    """The windows of a prediction and its truth where `mask` is True, for `realim.score.score_prediction`.
+    """The windows of a prediction and its truth where `mask` is True, for `realim.benchmark.score.score_prediction`.
 
     Args:
         pred: a validated prediction, rows in the truth's window order.

@@ -3,7 +3,7 @@
 import torch
 from torch import Tensor
 
-from realim.skeleton import ROOT
+from realim.format.skeleton import ROOT
 
 
 def root_relative(joints: Tensor) -> Tensor:

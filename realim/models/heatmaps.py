@@ -1,6 +1,6 @@
 """Root heatmaps on the local map's cells and the soft-argmax back to positions (torch).
 
-Cells follow the local map's layout (realim.localmap): row = actor y, column = actor x, cell (i, j) covering
+Cells follow the local map's layout (realim.benchmark.localmap): row = actor y, column = actor x, cell (i, j) covering
 x in [-extent + j * cell, -extent + (j + 1) * cell). A position's continuous cell coordinate is
 (x + extent) / cell - 0.5, so a point at a cell's centre sits exactly on it; the authors place Gaussians on
 (x + extent) / cell and decode to cell corners, a half-cell (0.1 m) bias realim does not copy.
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from realim.benchmark.protocol import LocalMapSpec
 from realim.errors import ModelError
-from realim.protocol import LocalMapSpec
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,14 @@ from typing import Any, NamedTuple
 
 from torch import Tensor, nn
 
+from realim.benchmark.protocol import Protocol
+from realim.format.skeleton import NUM_JOINTS, ROOT
 from realim.models.config import ModelConfig, ModelKind
 from realim.models.frames import place_on_path
 from realim.models.heatmaps import MapGeometry
 from realim.models.pathnet import PathNet
 from realim.models.posenet import PoseNet
 from realim.models.transformer import PoseTransformer
-from realim.protocol import Protocol
-from realim.skeleton import NUM_JOINTS, ROOT
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,9 @@ widths 1024 / 5120).
 import torch
 from torch import Tensor, nn
 
+from realim.format.skeleton import ROOT
 from realim.models.config import PoseNetConfig
 from realim.models.frames import root_relative
-from realim.skeleton import ROOT
 
 
 class PoseNet(nn.Module):

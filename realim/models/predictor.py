@@ -7,16 +7,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from realim.dataset import DatasetReader
+from realim.benchmark.inputs import MapVariant, WindowBatch, WindowDataset
+from realim.benchmark.prediction import Prediction, make_metadata
+from realim.benchmark.protocol import HeadingSpec, LocalMapSpec, Protocol
+from realim.benchmark.windows import to_map
 from realim.errors import ModelError
-from realim.inputs import MapVariant, WindowBatch, WindowDataset
+from realim.format.dataset import DatasetReader
 from realim.io import sha256_file
 from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint, parameter_count
 from realim.models.network import Forecaster
-from realim.prediction import Prediction, make_metadata
-from realim.protocol import HeadingSpec, LocalMapSpec, Protocol
 from realim.typing import NDArrayF32
-from realim.windows import to_map
 
 _WINDOW_RULES = ("rate_hz", "history", "future", "stride", "max_interpolated_s")
 

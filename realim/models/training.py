@@ -17,11 +17,14 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from realim.dataset import DatasetReader, open_dataset
+from realim.benchmark.inputs import WindowDataset
+from realim.benchmark.metrics import path_errors, pose_errors
+from realim.benchmark.protocol import Protocol
+from realim.benchmark.windows import to_actor
 from realim.errors import ModelError
-from realim.inputs import WindowDataset
+from realim.format.dataset import DatasetReader, open_dataset
+from realim.format.skeleton import ROOT
 from realim.io import refuse_existing
-from realim.metrics import path_errors, pose_errors
 from realim.models.checkpoint import Checkpoint, data_record, load_checkpoint, protocol_record, save_checkpoint
 from realim.models.config import LossWeights, ModelConfig, ModelKind, TrainConfig
 from realim.models.heatmaps import binary_heatmaps
@@ -34,9 +37,6 @@ from realim.models.losses import (
     weighted_sum,
 )
 from realim.models.network import Forecaster, InputSpec
-from realim.protocol import Protocol
-from realim.skeleton import ROOT
-from realim.windows import to_actor
 
 EVAL_BATCH = 512
 

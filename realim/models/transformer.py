@@ -10,9 +10,9 @@ paper's PathNet+TR) the query tokens also embed the given path and only relative
 import torch
 from torch import Tensor, nn
 
+from realim.format.skeleton import ROOT
 from realim.models.config import TransformerConfig
 from realim.models.frames import root_relative
-from realim.skeleton import ROOT
 
 
 class PoseTransformer(nn.Module):

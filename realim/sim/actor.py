@@ -6,7 +6,7 @@ from typing import Final
 import numpy as np
 
 from realim.errors import SimError
-from realim.skeleton import ROOT, Joint
+from realim.format.skeleton import ROOT, Joint
 from realim.typing import NDArrayF64, NDArrayFloat
 
 # Standing eye height as a fraction of stature (Winter 2009, fig. 4.1, after Drillis & Contini 1966).

@@ -14,8 +14,8 @@ import numpy as np
 import trimesh
 
 from realim.errors import SimError
-from realim.maps import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from realim.sequence import PointCloud
+from realim.format.maps import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from realim.format.sequence import PointCloud
 from realim.sim.floorplan import FloorPlan, PlaceKind, PlanParams, grow_rects, make_floorplan, rect_mask
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayI8, NDArrayInt, NDArrayU8
 

@@ -11,11 +11,11 @@ from scipy.ndimage import uniform_filter1d
 from scipy.spatial.transform import Rotation
 
 from realim.errors import FormatError, SimError
+from realim.format.skeleton import NUM_JOINTS, ROOT, Joint, hip_center
 from realim.geometry import rot_z
 from realim.sim.actor import FACE_JOINTS, FACE_TEMPLATE, MEAN_PROPORTIONS, ActorBody
 from realim.sim.gait_stats import steady_walking, step_events, torso_facing_rad
 from realim.sim.walker import Walk
-from realim.skeleton import NUM_JOINTS, ROOT, Joint, hip_center
 from realim.typing import NDArrayF64
 
 _ROTATION_CHANNELS: Final = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}

@@ -19,10 +19,10 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from realim.errors import SimError
+from realim.format.skeleton import NUM_JOINTS, ROOT, Joint
 from realim.geometry import rot_z, wrap_angle
 from realim.sim.actor import FACE_JOINTS, ActorBody
 from realim.sim.walker import Walk
-from realim.skeleton import NUM_JOINTS, ROOT, Joint
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayInt
 
 # Walk ratio (step length / step frequency) per metre of stature, seconds: f = sqrt(v / (ratio * stature)).

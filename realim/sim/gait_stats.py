@@ -7,8 +7,8 @@ from typing import Final
 import numpy as np
 
 from realim.errors import SimError
+from realim.format.skeleton import ROOT, Joint
 from realim.sim.actor import EYE_HEIGHT_PER_STATURE
-from realim.skeleton import ROOT, Joint
 from realim.typing import NDArrayF64, NDArrayFloat
 
 _SMOOTH_S: Final = 1.0  # window that averages out the within-stride sway of the pelvis

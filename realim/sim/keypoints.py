@@ -12,8 +12,8 @@ from typing import Final
 
 import numpy as np
 
-from realim.camera import PinholeCamera
 from realim.errors import SimError
+from realim.format.camera import PinholeCamera
 from realim.sim.params import check_finite_nonnegative
 from realim.sim.sensors import visible_points
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat

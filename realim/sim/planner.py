@@ -15,7 +15,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from realim.errors import SimError
-from realim.maps import FREE, OCCUPIED, OccupancyGrid
+from realim.format.maps import FREE, OCCUPIED, OccupancyGrid
 from realim.typing import NDArrayF64, NDArrayFloat, NDArrayInt
 
 # Forward half of the 8-neighbourhood: every undirected edge is listed once.

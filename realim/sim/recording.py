@@ -14,7 +14,7 @@ One recording per simulated sequence, in its own folder:
 
 Every message carries a header stamp in its sensor's clock and is recorded at its receive time (stamp plus a
 transport latency; keypoints arrive after inference). The topics, rates, frames and message types are the
-rig profile's (converters/rigs/jiang2024.yaml by default). docs/convert.md describes the recording.
+rig profile's (realim/raw/rigs/jiang2024.yaml by default). docs/convert.md describes the recording.
 """
 
 import dataclasses
@@ -32,10 +32,13 @@ from typing import Any, Final
 import numpy as np
 from tqdm import tqdm
 
-from realim.converters.environment import GridParams, backproject, grid_from_cells, local_grid
-from realim.converters.rig import CameraSpec, RigProfile, Transport, load_rig
-from realim.converters.rosmsgs import KEYPOINTS_TYPE, TFMESSAGE, RosVersion
-from realim.converters.rtabmap.codecs import (
+from realim.errors import SimError
+from realim.format.sequence import Sequence, write_sequence
+from realim.geometry import interpolate_poses, invert, planar_pose, se3, transform_points, wrap_angle, yaw_of
+from realim.io import atomic_dir, write_json
+from realim.raw.rig import CameraSpec, RigProfile, Transport, load_rig
+from realim.raw.rosmsgs import KEYPOINTS_TYPE, TFMESSAGE, RosVersion
+from realim.raw.rtabmap.codecs import (
     Calibration,
     compress_data,
     encode_calibration,
@@ -43,11 +46,8 @@ from realim.converters.rtabmap.codecs import (
     encode_png16,
     rvl_encode,
 )
-from realim.converters.rtabmap.writer import LinkType, NodeRecord, RtabmapWriter
-from realim.errors import SimError
-from realim.geometry import interpolate_poses, invert, planar_pose, se3, transform_points, wrap_angle, yaw_of
-from realim.io import atomic_dir, write_json
-from realim.sequence import Sequence, write_sequence
+from realim.raw.rtabmap.grid import GridParams, backproject, grid_from_cells, local_grid
+from realim.raw.rtabmap.writer import LinkType, NodeRecord, RtabmapWriter
 from realim.sim.actor import ActorBody
 from realim.sim.building import Building
 from realim.sim.imu import simulate_imu
@@ -103,7 +103,7 @@ class RawConfig:
     """How `realim synth --raw` records.
 
     Attributes:
-        rig: the rig profile (topics, rates, cameras); default converters/rigs/jiang2024.yaml.
+        rig: the rig profile (topics, rates, cameras); default realim/raw/rigs/jiang2024.yaml.
         formats: containers to write the same messages into.
         compression: ROS1 chunk compression.
         split_mb: split the ROS1 bag every this many MB of messages (0: one bag).

@@ -13,11 +13,11 @@ from typing import Final
 import numpy as np
 from scipy import ndimage
 
-from realim.camera import MountedCamera, PinholeCamera
 from realim.errors import SimError
+from realim.format.camera import MountedCamera, PinholeCamera
+from realim.format.maps import OCCUPIED_THRESH, OccupancyGrid
+from realim.format.sequence import PoseSource, RobotTrack
 from realim.geometry import invert, planar_pose, rot_z, se3, transform_points, wrap_angle
-from realim.maps import OCCUPIED_THRESH, OccupancyGrid
-from realim.sequence import PoseSource, RobotTrack
 from realim.sim.params import check_finite_nonnegative, check_positive
 from realim.sim.planner import PlanningGraph, build_planning_graph, node_path
 from realim.sim.walker import STEP_M, Walk, smooth_noise

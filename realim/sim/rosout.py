@@ -18,9 +18,9 @@ from typing import Any, Final, Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from realim.camera import PinholeCamera
-from realim.converters.rosmsgs import RosVersion, typestore
-from realim.maps import OccupancyGrid
+from realim.format.camera import PinholeCamera
+from realim.format.maps import OccupancyGrid
+from realim.raw.rosmsgs import RosVersion, typestore
 from realim.typing import NDArrayF64
 
 COMPRESSED_DEPTH_HEADER: Final = struct.pack("<iff", 0, 0.0, 0.0)  # compressed_depth ConfigHeader (unused for 16UC1)
@@ -198,7 +198,7 @@ class MessageFactory:
     def keypoints(
         self, header: Any, width: int, height: int, scores: np.ndarray, boxes: np.ndarray, keypoints: np.ndarray
     ) -> Any:
-        """realim_msgs/PersonKeypoints (see realim.converters.rosmsgs.KEYPOINTS_MSG)."""
+        """realim_msgs/PersonKeypoints (see realim.raw.rosmsgs.KEYPOINTS_MSG)."""
         return self.t["realim_msgs/msg/PersonKeypoints"](
             header=header,
             width=width,

@@ -18,12 +18,12 @@ from typing import Final
 import cv2
 import numpy as np
 
-from realim.camera import PinholeCamera
 from realim.errors import SimError
+from realim.format.camera import PinholeCamera
+from realim.format.skeleton import Joint
 from realim.geometry import transform_points
 from realim.sim.actor import ActorBody
 from realim.sim.building import Building, face_rgb
-from realim.skeleton import Joint
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt, NDArrayU8
 
 _REFERENCE_STATURE_M: Final = 1.72

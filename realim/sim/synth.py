@@ -8,10 +8,11 @@ from typing import Final
 import numpy as np
 from tqdm import tqdm
 
-from realim.dataset import dataset_writer
+from realim.benchmark.splits import by_sequence, cross_building
 from realim.errors import SimError
+from realim.format.dataset import dataset_writer
+from realim.format.sequence import HumanTrack, PointCloud, PoseSource, RobotTrack, Sequence, SequenceMeta, Style
 from realim.io import sha256_file
-from realim.sequence import HumanTrack, PointCloud, PoseSource, RobotTrack, Sequence, SequenceMeta, Style
 from realim.sim.actor import ActorBody, sample_actor
 from realim.sim.building import DEFAULT_BUILDINGS, Building, BuildingSpec, make_building, surface_cloud
 from realim.sim.bvh import Motion, load_motion, retarget_walk
@@ -19,7 +20,6 @@ from realim.sim.floorplan import PlaceKind
 from realim.sim.gait import pose_walk
 from realim.sim.robot import SIM_IM_RIG, person_in_view, simulate_robot
 from realim.sim.walker import StyleCode, Walk, WalkerParams, simulate_walk
-from realim.splits import by_sequence, cross_building
 
 # Real-IM was recorded in 2023; stamps start on a fixed date so that the same seed gives the same bytes.
 EPOCH_START_S: Final = 1_700_000_000.0

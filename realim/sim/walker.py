@@ -22,8 +22,8 @@ import numpy as np
 from scipy import signal
 
 from realim.errors import SimError
+from realim.format.maps import OccupancyGrid
 from realim.geometry import wrap_angle
-from realim.maps import OccupancyGrid
 from realim.sim.params import check_finite_nonnegative, check_positive
 from realim.sim.planner import (
     PlanningGraph,
@@ -50,7 +50,7 @@ _CRAB_RAMP_SHARE: Final = 1.0 / 3.0
 
 @unique
 class StyleCode(IntEnum):
-    """Per-frame walking style (matches `realim.sequence.Style` by name)."""
+    """Per-frame walking style (matches `realim.format.sequence.Style` by name)."""
 
     NORMAL = 0
     CRAB = 1

@@ -15,9 +15,9 @@ from typing import Any, Final
 import numpy as np
 import viser
 
+from realim.benchmark.protocol import load_protocol
 from realim.errors import FormatError, ViewerError
-from realim.keyframes import Camera, read_jpeg
-from realim.protocol import load_protocol
+from realim.format.keyframes import Camera, read_jpeg
 from realim.typing import NDArrayInt
 from realim.viewer.forecasts import Forecasts, horizon_table, load_forecasts, rank_windows
 from realim.viewer.nodes import ColorMode, Layer, SequenceNodes

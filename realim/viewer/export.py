@@ -14,8 +14,8 @@ import numpy as np
 from tqdm import tqdm
 
 from realim.errors import ViewerError
+from realim.format.skeleton import ROOT
 from realim.io import atomic_file, refuse_existing
-from realim.skeleton import ROOT
 from realim.typing import NDArrayF64
 from realim.viewer.app import ViewerConfig, check_inputs
 from realim.viewer.nodes import SequenceNodes

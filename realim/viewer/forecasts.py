@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from realim.dataset import DatasetReader
-from realim.metrics import horizon_errors, path_errors, pose_errors
-from realim.prediction import read_prediction
-from realim.protocol import Protocol
-from realim.score import MM, load_truth
+from realim.benchmark.metrics import horizon_errors, path_errors, pose_errors
+from realim.benchmark.prediction import read_prediction
+from realim.benchmark.protocol import Protocol
+from realim.benchmark.score import MM, load_truth
+from realim.format.dataset import DatasetReader
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayStr
 
 

@@ -22,8 +22,8 @@ from enum import StrEnum, unique
 import numpy as np
 import viser
 
-from realim.camera import MountedCamera
-from realim.skeleton import ROOT
+from realim.format.camera import MountedCamera
+from realim.format.skeleton import ROOT
 from realim.typing import NDArrayF32
 from realim.viewer import palette
 from realim.viewer.forecasts import Forecasts

@@ -10,9 +10,9 @@ from typing import Final
 
 import numpy as np
 
-from realim.camera import PinholeCamera
-from realim.maps import OccupancyGrid
-from realim.skeleton import DRAW_BONES, ROOT
+from realim.format.camera import PinholeCamera
+from realim.format.maps import OccupancyGrid
+from realim.format.skeleton import DRAW_BONES, ROOT
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayU8
 from realim.viewer.palette import occupancy_shades
 

@@ -7,13 +7,13 @@ from typing import Final
 
 import numpy as np
 
-from realim.camera import MountedCamera
-from realim.dataset import DATASET_FILE, DatasetReader, open_dataset
 from realim.errors import FormatError
+from realim.format.camera import MountedCamera
+from realim.format.dataset import DATASET_FILE, DatasetReader, open_dataset
+from realim.format.keyframes import Camera, KeyframeSet, find_keyframes
+from realim.format.maps import OccupancyGrid
+from realim.format.sequence import MANIFEST, PointCloud, SequenceReader
 from realim.geometry import interpolate_poses
-from realim.keyframes import Camera, KeyframeSet, find_keyframes
-from realim.maps import OccupancyGrid
-from realim.sequence import MANIFEST, PointCloud, SequenceReader
 from realim.typing import NDArrayF32, NDArrayF64
 from realim.viewer.scene import scene_origin
 from realim.viewer.timeline import Timeline

@@ -10,10 +10,10 @@ import pytest
 import yaml
 from click.testing import CliRunner
 from raw_recordings import SEQ, empty_bag, recording, rig_of
-from realim.converters.rig import rig_to_dict
 
 from realim.cli import cli
-from realim.validate import validate_path
+from realim.format.validate import validate_path
+from realim.raw.rig import rig_to_dict
 
 
 def test_convert_files_and_folders(tmp_path: Path, tmp_path_factory) -> None:

@@ -4,11 +4,11 @@ from pathlib import Path
 import numpy as np
 from click.testing import CliRunner
 
+from realim.benchmark.protocol import load_protocol
+from realim.benchmark.windows import split_index
 from realim.cli import cli
-from realim.dataset import open_dataset
+from realim.format.dataset import open_dataset
 from realim.io import read_npz, write_npz
-from realim.protocol import load_protocol
-from realim.windows import split_index
 
 
 def run(*args: str):

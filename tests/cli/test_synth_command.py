@@ -3,7 +3,7 @@ from pathlib import Path
 from click.testing import CliRunner
 
 from realim.cli import cli
-from realim.validate import validate_path
+from realim.format.validate import validate_path
 
 
 def test_synth_writes_a_valid_dataset_and_never_overwrites(tmp_path: Path) -> None:

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import yaml
 from raw_recordings import SEQ, converted, empty_bag, recording, rig_of
-from realim.converters.bags import Message
 from realim.converters.convert import (
     KEYFRAME_GAP_S,
     ConvertOptions,
@@ -20,15 +19,16 @@ from realim.converters.convert import (
     find_recording,
     pick_keyframes,
 )
-from realim.converters.rig import rig_to_dict
-from realim.converters.rosmsgs import RosVersion
 
 from realim.errors import ConvertError, OutputExistsError
-from realim.keyframes import Camera, find_keyframes, read_jpeg
-from realim.sequence import PoseSource, read_sequence
+from realim.format.keyframes import Camera, find_keyframes, read_jpeg
+from realim.format.sequence import PoseSource, read_sequence
+from realim.format.validate import validate_path
+from realim.raw.bags import Message
+from realim.raw.rig import rig_to_dict
+from realim.raw.rosmsgs import RosVersion
 from realim.sim.recording import TRUTH_DIR
 from realim.sim.rosout import MessageFactory
-from realim.validate import validate_path
 
 
 def digests(folder: Path) -> dict[str, str]:
@@ -177,7 +177,7 @@ def test_robustness_one_line_errors_and_nothing_left(tmp_path: Path, tmp_path_fa
     renamed["keypoints"]["topic"] = "/people/keypoints"
     path = tmp_path / "other.yaml"
     path.write_text(yaml.safe_dump(renamed), encoding="utf-8")
-    from realim.converters.rig import load_rig
+    from realim.raw.rig import load_rig
 
     fails(
         r"no topic /people/keypoints \(2D keypoints, rig .*\); the recording has: /cam_front/",

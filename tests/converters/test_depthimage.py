@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from realim.converters.depthimage import decode_depth_message, png16_pixels, sample_depth
 from realim.converters.lift import depth_windows
-from realim.converters.rosmsgs import RosVersion
-from realim.converters.rtabmap.codecs import encode_png16
 
 from realim.errors import ConvertError
+from realim.raw.rosmsgs import RosVersion
+from realim.raw.rtabmap.codecs import encode_png16
 from realim.sim.rosout import COMPRESSED_DEPTH_HEADER, DEPTH_FORMAT, MessageFactory
 
 F = MessageFactory(RosVersion.ROS1)

@@ -10,7 +10,7 @@ from realim.converters.convert import ConvertOptions, convert_many, convert_reco
 from realim.converters.detector import load_detector
 
 from realim.errors import ConvertError
-from realim.validate import validate_path
+from realim.format.validate import validate_path
 
 
 class CentreDetector:

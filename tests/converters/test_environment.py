@@ -1,12 +1,13 @@
 import numpy as np
 import pytest
 from raw_recordings import converted, recording
-from realim.converters.accuracy import map_agreement
-from realim.converters.environment import GridParams, grid_from_cells, local_grid, map_from_cloud
+from realim.converters.environment import map_from_cloud
 
 from realim.errors import ConvertError
-from realim.maps import FREE, OCCUPIED, UNKNOWN
-from realim.sequence import read_sequence
+from realim.format.maps import FREE, OCCUPIED, UNKNOWN
+from realim.format.sequence import read_sequence
+from realim.raw.rtabmap.grid import GridParams, grid_from_cells, local_grid
+from realim.roundtrip import map_agreement
 from realim.sim.building import make_building
 from realim.sim.synth import building_specs
 

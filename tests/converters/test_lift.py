@@ -13,8 +13,8 @@ from realim.converters.lift import (
     surface_depth,
 )
 
-from realim.camera import PinholeCamera
-from realim.skeleton import Joint
+from realim.format.camera import PinholeCamera
+from realim.format.skeleton import Joint
 
 CAM = PinholeCamera(640, 360, 455.0, 455.0, 319.75, 179.75, (0.04, -0.06, 0.0002, -0.0004, 0.015))
 

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
-from realim.converters.rosmsgs import RosVersion
 from realim.converters.tftree import StaticTree
 
 from realim.errors import ConvertError
 from realim.geometry import rot_z, se3
+from realim.raw.rosmsgs import RosVersion
 from realim.sim.rosout import MessageFactory
 
 

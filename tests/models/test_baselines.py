@@ -4,8 +4,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from realim.dataset import open_dataset
+from realim.benchmark.protocol import load_protocol
 from realim.errors import ProtocolError
+from realim.format.dataset import open_dataset
+from realim.format.skeleton import ROOT
 from realim.models.baselines import (
     KalmanParams,
     constant_velocity,
@@ -14,8 +16,6 @@ from realim.models.baselines import (
     tune_kalman,
     zero_velocity,
 )
-from realim.protocol import load_protocol
-from realim.skeleton import ROOT
 
 V1 = load_protocol("realim-v1")
 

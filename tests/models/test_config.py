@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
+from realim.benchmark.inputs import MapVariant
 from realim.errors import ModelError
-from realim.inputs import MapVariant
 from realim.models.config import builtin_configs, config_from_json, load_config
 
 

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
+from realim.benchmark.prediction import Prediction
+from realim.benchmark.protocol import load_protocol
+from realim.format.skeleton import ROOT
 from realim.models.evaluation import near_places, subset, turn_angle_deg, turning_windows
-from realim.prediction import Prediction
-from realim.protocol import load_protocol
-from realim.skeleton import ROOT
 
 V1 = load_protocol("realim-v1")
 
@@ -40,8 +40,8 @@ def test_near_places_checks_every_future_root() -> None:
 
 
 def test_subset_keeps_rows_of_prediction_and_truth_together() -> None:
-    from realim.score import Truth
-    from realim.windows import WindowIndex
+    from realim.benchmark.score import Truth
+    from realim.benchmark.windows import WindowIndex
 
     w = 4
     future = np.arange(w * 15 * 18 * 3, dtype=np.float32).reshape(w, 15, 18, 3)

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from realim.benchmark.localmap import cell_centers_actor
+from realim.benchmark.protocol import load_protocol
 from realim.errors import ModelError
-from realim.localmap import cell_centers_actor
 from realim.models.heatmaps import MapGeometry, binary_heatmaps, cell_coordinates, gaussian_heatmaps, soft_argmax
-from realim.protocol import load_protocol
 
 SPEC = load_protocol("realim-v1").local_map
 GEO = MapGeometry.of(SPEC)

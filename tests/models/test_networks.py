@@ -3,13 +3,13 @@ from dataclasses import replace
 import pytest
 import torch
 
+from realim.benchmark.protocol import load_protocol
 from realim.errors import ModelError
+from realim.format.skeleton import ROOT
 from realim.models.config import ModelKind, load_config
 from realim.models.frames import place_on_path, root_relative
 from realim.models.heatmaps import MapGeometry, soft_argmax
 from realim.models.network import Forecaster, InputSpec, count_parameters
-from realim.protocol import load_protocol
-from realim.skeleton import ROOT
 
 V1 = InputSpec.of(load_protocol("realim-v1"))
 

@@ -5,17 +5,17 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from realim.benchmark.inputs import MapVariant
+from realim.benchmark.prediction import read_prediction
+from realim.benchmark.protocol import load_protocol, protocol_from_json
+from realim.benchmark.windows import split_index
 from realim.cli import cli
-from realim.dataset import open_dataset
 from realim.errors import ModelError
-from realim.inputs import MapVariant
+from realim.format.dataset import open_dataset
 from realim.io import sha256_file
 from realim.models.checkpoint import load_checkpoint, parameter_count, reference_checkpoint
 from realim.models.config import load_config
 from realim.models.predictor import input_protocol, predict_checkpoint
-from realim.prediction import read_prediction
-from realim.protocol import load_protocol, protocol_from_json
-from realim.windows import split_index
 
 
 def run(*args: object):
@@ -68,7 +68,7 @@ def test_map_override_and_another_protocol_with_the_same_windows(checkpoint: Pat
 
 
 def test_a_protocol_with_other_windows_is_refused(checkpoint: Path, sim_dataset: Path) -> None:
-    doc = json.loads((Path(__file__).parents[2] / "realim/protocols/realim-v1.json").read_text())
+    doc = json.loads((Path(__file__).parents[2] / "realim/benchmark/protocols/realim-v1.json").read_text())
     doc.update(name="ped", rate_hz=2.5, history=8, future=12)
     doc["horizons"] = [{"label": "1.0s", "seconds": 1.2}]
     doc["means"] = [{"label": "mean", "up_to_seconds": 4.8}]

@@ -5,16 +5,16 @@ import numpy as np
 import pytest
 import torch
 
-from realim.dataset import open_dataset
+from realim.benchmark.inputs import WindowDataset
+from realim.benchmark.protocol import load_protocol
 from realim.errors import ModelError, OutputExistsError
-from realim.inputs import WindowDataset
+from realim.format.dataset import open_dataset
 from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint
 from realim.models.config import ModelConfig, ModelKind, PoseNetConfig, TransformerConfig, load_config
 from realim.models.losses import weighted_sum
 from realim.models.network import Forecaster, InputSpec
 from realim.models.predictor import forecast
 from realim.models.training import TrainRequest, WindowTensors, loss_terms, train_model
-from realim.protocol import load_protocol
 
 V1 = load_protocol("realim-v1")
 

@@ -9,7 +9,7 @@ import trimesh
 from scipy import ndimage
 
 from realim.errors import SimError
-from realim.maps import OCCUPIED, OccupancyGrid
+from realim.format.maps import OCCUPIED, OccupancyGrid
 from realim.sim.building import (
     DEFAULT_BUILDINGS,
     Building,

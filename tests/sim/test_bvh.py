@@ -7,6 +7,7 @@ import pytest
 from shared_data import MOCAP as CAPTURE
 
 from realim.errors import FormatError, SimError
+from realim.format.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
 from realim.sim.actor import FACE_TEMPLATE, MEAN_PROPORTIONS, mean_body, sample_actor
 from realim.sim.bvh import (
     Motion,
@@ -21,7 +22,6 @@ from realim.sim.bvh import (
 from realim.sim.gait import GaitStyle, pose_walk
 from realim.sim.gait_stats import gait_statistics, steady_walking, torso_facing_rad
 from realim.sim.walker import Walk
-from realim.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
 
 RATE = 30.0
 needs_capture = pytest.mark.skipif(not CAPTURE.is_dir(), reason="needs the Bandai Namco capture")

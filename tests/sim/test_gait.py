@@ -7,6 +7,7 @@ import pytest
 from shared_data import MOCAP as CAPTURE
 
 from realim.errors import SimError
+from realim.format.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
 from realim.sim.actor import ActorBody, body_from_joints, mean_body, sample_actor
 from realim.sim.gait import (
     LEAN_RAD_PER_MPS,
@@ -19,7 +20,6 @@ from realim.sim.gait import (
 )
 from realim.sim.gait_stats import GaitStats, gait_statistics, steady_walking
 from realim.sim.walker import Walk
-from realim.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
 
 RATE = 30.0
 BODY = mean_body(1.75)

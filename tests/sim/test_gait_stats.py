@@ -5,9 +5,9 @@ import pytest
 from shared_data import MOCAP as CAPTURE
 
 from realim.errors import SimError
+from realim.format.skeleton import ROOT, Joint
 from realim.sim.actor import EYE_HEIGHT_PER_STATURE
 from realim.sim.gait_stats import gait_statistics, steady_walking, step_events, torso_facing_rad
-from realim.skeleton import ROOT, Joint
 
 RATE = 30.0
 THIGH, SHIN, UPPER_ARM, FOREARM, HIPS, SHOULDERS = 0.42, 0.44, 0.30, 0.27, 0.24, 0.36

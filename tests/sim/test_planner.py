@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from realim.errors import SimError
-from realim.maps import FREE, OCCUPIED, OccupancyGrid
+from realim.format.maps import FREE, OCCUPIED, OccupancyGrid
 from realim.sim.planner import (
     build_planning_graph,
     demo_floor,

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from raw_recordings import SEQ, recording, rig_of
-from realim.converters.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
 from rosbags.highlevel import AnyReader
 
 from realim.errors import SimError
-from realim.sequence import read_sequence
+from realim.format.sequence import read_sequence
+from realim.raw.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
 from realim.sim.recording import RawConfig
 
 

@@ -5,9 +5,9 @@ import pytest
 from scipy import ndimage
 
 from realim.errors import SimError
+from realim.format.maps import OccupancyGrid
+from realim.format.sequence import PoseSource, RobotTrack
 from realim.geometry import planar_pose, rotation_error, transform_points, wrap_angle, yaw_of
-from realim.maps import OccupancyGrid
-from realim.sequence import PoseSource, RobotTrack
 from realim.sim.planner import demo_floor, grid_from_boxes
 from realim.sim.robot import (
     FRONT_D455,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from realim.camera import PinholeCamera
+from realim.format.camera import PinholeCamera
 from realim.geometry import se3, transform_points
 from realim.sim.actor import mean_body
 from realim.sim.building import default_building

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from realim.camera import PinholeCamera
 from realim.errors import SimError
+from realim.format.camera import PinholeCamera
 from realim.sim.keypoints import NOISE_FREE, KeypointModel, detect_person
 
 CAM = PinholeCamera(320, 180, 227.5, 227.5, 159.5, 89.5)

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from shared_data import MOCAP
 
-from realim.dataset import open_dataset
 from realim.errors import OutputExistsError, SimError
+from realim.format.dataset import open_dataset
+from realim.format.skeleton import RIGID_BONES, Joint, bone_lengths
 from realim.sim.building import make_building
 from realim.sim.robot import SIM_IM_RIG
 from realim.sim.synth import SynthConfig, actor_pool, building_specs, synth_canonical
-from realim.skeleton import RIGID_BONES, Joint, bone_lengths
 
 
 def tree_digest(folder: Path) -> str:
@@ -120,7 +120,7 @@ def test_config_errors_and_no_overwrite(sim_dataset: Path, sim_config: SynthConf
 
 @pytest.mark.skipif(not MOCAP.is_dir(), reason="real motion capture (../shared/data) not present")
 def test_retargeted_real_motion_makes_a_valid_dataset(tmp_path: Path) -> None:
-    from realim.validate import validate_path
+    from realim.format.validate import validate_path
 
     config = SynthConfig(buildings=1, sequences_per_building=1, minutes=0.3, seed=5, motion_dir=MOCAP)
     out = synth_canonical(tmp_path / "mocap", config, progress=False)

@@ -6,8 +6,8 @@ import pytest
 from scipy import ndimage
 
 from realim.errors import SimError
+from realim.format.maps import OccupancyGrid
 from realim.geometry import wrap_angle
-from realim.maps import OccupancyGrid
 from realim.sim.planner import demo_floor
 from realim.sim.walker import StyleCode, Walk, WalkerParams, simulate_walk, smooth_noise, stationary
 

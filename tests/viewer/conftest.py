@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from realim.dataset import open_dataset
+from realim.benchmark.prediction import write_prediction
+from realim.benchmark.protocol import load_protocol
+from realim.format.dataset import open_dataset
 from realim.models.baselines import predict_baseline
-from realim.prediction import write_prediction
-from realim.protocol import load_protocol
 from realim.sim.synth import SynthConfig, synth_canonical
 
 

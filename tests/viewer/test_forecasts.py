@@ -3,14 +3,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from realim.dataset import open_dataset
+from realim.benchmark.protocol import load_protocol
+from realim.benchmark.score import score_file
+from realim.benchmark.windows import split_index
 from realim.errors import SubmissionError
+from realim.format.dataset import open_dataset
+from realim.format.skeleton import ROOT
 from realim.io import read_npz
-from realim.protocol import load_protocol
-from realim.score import score_file
-from realim.skeleton import ROOT
 from realim.viewer.forecasts import Forecasts, Metric, horizon_table, load_forecasts, rank_windows
-from realim.windows import split_index
 
 PROTOCOL = load_protocol("realim-v1")
 

@@ -12,8 +12,8 @@ import pytest
 from click.testing import CliRunner, Result
 
 from realim.cli import cli
-from realim.dataset import open_dataset
-from realim.sequence import SequenceReader
+from realim.format.dataset import open_dataset
+from realim.format.sequence import SequenceReader
 from realim.viewer.probe import Probe, decode_recording, nodes_added
 from realim.viewer.scene import bone_segments
 

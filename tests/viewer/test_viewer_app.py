@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from viser import _messages
 
-from realim.dataset import open_dataset
-from realim.sequence import SequenceReader
-from realim.skeleton import ROOT
+from realim.format.dataset import open_dataset
+from realim.format.sequence import SequenceReader
+from realim.format.skeleton import ROOT
 from realim.viewer.app import ViewerApp, ViewerConfig, open_viewer
 from realim.viewer.nodes import skeleton_frames
 from realim.viewer.palette import height_colors

@@ -10,8 +10,8 @@ import pytest
 from click.testing import CliRunner
 
 from realim.cli import cli
-from realim.maps import OccupancyGrid
-from realim.sequence import SequenceReader
+from realim.format.maps import OccupancyGrid
+from realim.format.sequence import SequenceReader
 from realim.viewer.app import ViewerConfig, open_viewer
 from realim.viewer.browser import Page, chromium, chromium_available
 from realim.viewer.palette import FREE_SHADE, HISTORY_RGB, OCCUPIED_SHADE, PERSON_RGB, UNKNOWN_SHADE

@@ -2,8 +2,8 @@ from pathlib import Path
 
 import numpy as np
 
-from realim.dataset import open_dataset
-from realim.protocol import load_protocol
+from realim.benchmark.protocol import load_protocol
+from realim.format.dataset import open_dataset
 from realim.viewer.forecasts import Metric, load_forecasts
 from realim.viewer.nodes import skeleton_frames
 from realim.viewer.panel import info_markdown, parse_sort, sort_options, window_option

@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from realim.camera import PinholeCamera
+from realim.format.camera import PinholeCamera
+from realim.format.maps import OccupancyGrid
+from realim.format.skeleton import DRAW_BONES, ROOT
 from realim.geometry import planar_pose, se3
-from realim.maps import OccupancyGrid
-from realim.skeleton import DRAW_BONES, ROOT
 from realim.viewer.palette import (
     FREE_SHADE,
     OCCUPIED_SHADE,

@@ -6,9 +6,9 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from realim.dataset import open_dataset
 from realim.errors import FormatError
-from realim.sequence import SequenceReader
+from realim.format.dataset import open_dataset
+from realim.format.sequence import SequenceReader
 from realim.viewer.source import load_view, open_source
 
 

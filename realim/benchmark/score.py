@@ -1,0 +1,244 @@
+"""Scoring a prediction file against a dataset split under a protocol: the numbers, their JSON, their table."""
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from realim import __version__
+from realim.benchmark.metrics import best_of_k, bootstrap_ci, collides, horizon_errors, path_errors, pose_errors
+from realim.benchmark.prediction import Prediction, read_prediction
+from realim.benchmark.protocol import Protocol
+from realim.benchmark.windows import WindowIndex, split_index
+from realim.format.dataset import DatasetReader
+from realim.format.maps import OccupancyGrid
+from realim.format.skeleton import ROOT
+from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt
+
+MM = 1000.0
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What scoring needs of the scored set, in window order.
+
+    Attributes:
+        index: the window index.
+        history: (W, H, 18, 3) float32 history in `map`, metres.
+        future: (W, F, 18, 3) float32 true future in `map`, metres.
+        interpolated: (W,) True where a window holds interpolated frames.
+        grids: the global map of each sequence, by sequence index.
+        buildings: the building of each sequence, by sequence index.
+        seq_of_window: (W,) sequence index of each window.
+    """
+
+    index: WindowIndex
+    history: NDArrayF32
+    future: NDArrayF32
+    interpolated: NDArrayBool
+    grids: tuple[OccupancyGrid, ...]
+    buildings: tuple[str, ...]
+    seq_of_window: NDArrayInt
+
+
+def load_truth(dataset: DatasetReader, split: str, set_name: str, protocol: Protocol) -> Truth:
+    """Ground truth of one set of a split."""
+    index = split_index(dataset, split, set_name, protocol)
+    windows, interpolated = index.joints()
+    readers = [dataset.sequence(s) for s in index.sequence_ids]
+    seq_of_window = np.repeat(np.arange(len(readers)), np.diff(index.offsets))
+    return Truth(
+        index=index,
+        history=windows[:, : protocol.history],
+        future=windows[:, protocol.history :],
+        interpolated=interpolated,
+        grids=tuple(r.grid for r in readers),
+        buildings=tuple(r.meta.building for r in readers),
+        seq_of_window=seq_of_window,
+    )
+
+
+def _label_means(per_window: NDArrayF64, labels: tuple[str, ...]) -> dict[str, float | None]:
+    """Mean over windows per horizon column, in mm; None where no window has a value."""
+    out: dict[str, float | None] = {}
+    for k, label in enumerate(labels):
+        col = per_window[:, k]
+        col = col[np.isfinite(col)]
+        out[label] = round(float(col.mean()) * MM, 3) if col.size else None
+    return out
+
+
+def _collision_rate(truth: Truth, roots_xy: NDArrayF64) -> float:
+    start = truth.history[:, -1, ROOT, :2].astype(np.float64)
+    hits = np.zeros(roots_xy.shape[0], dtype=bool)
+    for s, grid in enumerate(truth.grids):
+        sel = truth.seq_of_window == s
+        hits[sel] = collides(grid, start[sel], roots_xy[sel])
+    return round(float(hits.mean()), 6) if hits.size else 0.0
+
+
+def _breakdown(truth: Truth, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...]) -> dict[str, Any]:
+    by_seq: dict[str, Any] = {}
+    by_building: dict[str, list[int]] = {}
+    for s, seq_id in enumerate(truth.index.sequence_ids):
+        sel = np.flatnonzero(truth.seq_of_window == s)
+        by_building.setdefault(truth.buildings[s], []).extend(sel.tolist())
+        by_seq[seq_id] = _group(sel, path_h, pose_h, labels)
+    return {
+        "per_sequence": by_seq,
+        "per_building": {
+            b: _group(np.array(sel, dtype=np.int64), path_h, pose_h, labels) for b, sel in sorted(by_building.items())
+        },
+    }
+
+
+def _group(sel: NDArrayInt, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "windows": int(sel.size),
+        "path_mm": _label_means(path_h[sel], labels),
+        "pose_mm": None if pose_h is None else _label_means(pose_h[sel], labels),
+    }
+
+
+def score_prediction(
+    pred: Prediction, truth: Truth, protocol: Protocol, *, bootstrap_rounds: int = 1000
+) -> dict[str, Any]:
+    """Every metric of a prediction against the truth, in the JSON shape the server stores.
+
+    Top level: `protocol`, `split`, `set`, `windows`, then `path_mm` and `pose_mm` (horizon label -> mm;
+    `pose_mm` is None for path-only data or forecasts), then the other metrics under keys of their own.
+    """
+    horizons = (*protocol.horizons, *protocol.means)
+    labels = protocol.labels
+    path_f = path_errors(pred.joints, truth.future, protocol.path_dims)
+    path_h = horizon_errors(path_f, horizons)
+    pose_f = pose_errors(pred.joints, truth.future)
+    pose_h = horizon_errors(pose_f, horizons)
+    has_pose = bool(np.isfinite(pose_h).any()) and not pred.path_only
+    pose_h_or_none = pose_h if has_pose else None
+    result: dict[str, Any] = {
+        "protocol": protocol.name,
+        "protocol_sha256": protocol.sha256,
+        "split": pred.metadata.get("split"),
+        "set": pred.metadata.get("set"),
+        "windows": int(path_f.shape[0]),
+        "path_mm": _label_means(path_h, labels),
+        "pose_mm": _label_means(pose_h, labels) if has_pose else None,
+        "method": pred.metadata.get("method"),
+        "oracle": bool(pred.metadata.get("oracle", False)),
+        "dataset": pred.metadata.get("dataset"),
+        "interpolated_windows": int(truth.interpolated.sum()),
+        "ci95": _ci(path_h, pose_h if has_pose else None, labels, bootstrap_rounds),
+        "final_displacement_mm": round(float(np.mean(path_f[:, -1])) * MM, 3) if path_f.size else None,
+        "average_displacement_mm": round(float(np.mean(path_f)) * MM, 3) if path_f.size else None,
+        "collision_rate": {
+            "prediction": _collision_rate(truth, pred.joints[:, :, ROOT, :2].astype(np.float64)),
+            "ground_truth": _collision_rate(truth, truth.future[:, :, ROOT, :2].astype(np.float64)),
+        },
+        "min_k": _min_k(pred, truth, protocol, horizons, labels, has_pose),
+        **_breakdown(truth, path_h, pose_h_or_none, labels),
+        "scorer": {"name": "realim", "version": __version__},
+    }
+    return result
+
+
+def _ci(path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...], rounds: int) -> dict[str, Any]:
+    """95% bootstrap intervals of path and pose at each horizon, in mm (one set of resamples for both)."""
+    columns = path_h if pose_h is None else np.concatenate([path_h, pose_h], axis=1)
+    bounds = bootstrap_ci(columns, rounds=rounds) * MM
+
+    def as_dict(rows: NDArrayF64) -> dict[str, list[float] | None]:
+        return {lab: [round(float(b[0]), 3), round(float(b[1]), 3)] if np.isfinite(b).all() else None
+                for lab, b in zip(labels, rows, strict=True)}  # fmt: skip
+
+    h = len(labels)
+    return {"path_mm": as_dict(bounds[:h]), "pose_mm": None if pose_h is None else as_dict(bounds[h:])}
+
+
+def _min_k(
+    pred: Prediction,
+    truth: Truth,
+    protocol: Protocol,
+    horizons: tuple[Any, ...],
+    labels: tuple[str, ...],
+    has_pose: bool,
+) -> dict[str, Any] | None:
+    """Best-of-K (sample with the lowest average path error) and probability-weighted errors."""
+    if pred.samples is None or pred.prob is None:
+        return None
+    future = truth.future[:, None]
+    path_k = path_errors(pred.samples, future, protocol.path_dims)  # (W, K, F)
+    pose_k = pose_errors(pred.samples, future)
+    best = best_of_k(path_k)
+    rows = np.arange(best.size)
+    weights = pred.prob.astype(np.float64)[:, :, None]
+    out: dict[str, Any] = {
+        "k": int(pred.samples.shape[1]),
+        "selection": "sample with the lowest mean path error over all future frames",
+        "path_mm": _label_means(horizon_errors(path_k[rows, best], horizons), labels),
+        "weighted_path_mm": _label_means(horizon_errors((weights * path_k).sum(1), horizons), labels),
+        "final_displacement_mm": round(float(np.min(path_k[:, :, -1], axis=1).mean()) * MM, 3),
+        "pose_mm": None,
+        "weighted_pose_mm": None,
+    }
+    if has_pose:
+        out["pose_mm"] = _label_means(horizon_errors(pose_k[rows, best], horizons), labels)
+        out["weighted_pose_mm"] = _label_means(horizon_errors((weights * pose_k).sum(1), horizons), labels)
+    return out
+
+
+def score_file(path: Path, dataset: DatasetReader, split: str, set_name: str, protocol: Protocol) -> dict[str, Any]:
+    """Validate and score one prediction file (the whole of `realim score`, less the printing).
+
+    Raises:
+        SubmissionError: the file fails validation.
+    """
+    truth = load_truth(dataset, split, set_name, protocol)
+    pred = read_prediction(
+        path, protocol=protocol, expected_ids=truth.index.window_ids(), split=split, set_name=set_name
+    )
+    return score_prediction(pred, truth, protocol)
+
+
+def _fmt(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The result laid out like the paper's Table II: one row for path, one for pose, a column per horizon."""
+    labels = list(result["path_mm"])
+    width = max(8, *(len(lab) + 2 for lab in labels))
+    head = f"{'':<12}" + "".join(f"{lab:>{width}}" for lab in labels)
+    lines = [
+        f"{result['method']} | protocol {result['protocol']} | split {result['split']}/{result['set']} | "
+        f"{result['windows']} windows" + (" | ORACLE (ground truth)" if result["oracle"] else ""),
+        head,
+        "-" * len(head),
+    ]
+    for name, key in (("path (mm)", "path_mm"), ("pose (mm)", "pose_mm")):
+        values = result[key] or dict.fromkeys(labels)
+        lines.append(f"{name:<12}" + "".join(f"{_fmt(values[lab]):>{width}}" for lab in labels))
+        ci = result["ci95"][key]
+        if ci:
+            half = [None if ci[lab] is None else (ci[lab][1] - ci[lab][0]) / 2 for lab in labels]
+            lines.append(f"{'  95% CI +-':<12}" + "".join(f"{_fmt(h):>{width}}" for h in half))
+    cr = result["collision_rate"]
+    lines.append(
+        f"final displacement {_fmt(result['final_displacement_mm'])} mm | collision rate {cr['prediction']:.1%} "
+        f"(ground truth {cr['ground_truth']:.1%})"
+    )
+    if result["min_k"]:
+        mk = result["min_k"]
+        lines.append(f"best of {mk['k']}: path " + " ".join(f"{lab} {_fmt(mk['path_mm'][lab])}" for lab in labels))
+    last = labels[-1]
+    per_building = result["per_building"]
+    if len(per_building) > 1:
+        lines.append(
+            f"per building ({last}, path / pose mm): "
+            + ", ".join(
+                f"{b} {_fmt(g['path_mm'][last])} / {_fmt(g['pose_mm'][last] if g['pose_mm'] else None)}"
+                for b, g in per_building.items()
+            )
+        )
+    return "\n".join(lines)

@@ -1,0 +1,348 @@
+"""Validation of canonical sequences and datasets: schema, checksums and array checks, one problem per line."""
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from realim.format import dataset as ds
+from realim.format import sequence as sq
+from realim.errors import FormatError
+from realim.format.maps import PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN, read_map_yaml, read_pgm
+from realim.format.skeleton import NUM_JOINTS, ROOT
+from realim.geometry import rotation_error
+from realim.io import read_json, read_npz, sha256_file
+from realim.schema import schema_errors
+
+ROTATION_TOL: Final = 1e-6
+TIME_TOL_S: Final = 1e-6
+RATE_TOL: Final = 0.01  # relative agreement of the manifest's rates with the stamps
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a file: which file, which field, what."""
+
+    file: Path
+    field: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.file}: {self.field}: {self.message}"
+
+
+Problems = Iterator[Problem]
+
+
+def _schema_problems(path: Path, document: Any, schema: str) -> Problems:
+    for field, message in schema_errors(document, schema):
+        yield Problem(path, field, message)
+
+
+def _manifest(path: Path, schema: str) -> tuple[Any, list[Problem]]:
+    """A manifest's parsed content (None if unreadable) and its schema problems."""
+    try:
+        manifest = read_json(path)
+    except FormatError as err:
+        return None, [Problem(path, "file", str(err).removeprefix(f"{path}: "))]
+    return manifest, list(_schema_problems(path, manifest, schema))
+
+
+def _checksum_problems(folder: Path, files: dict[str, dict[str, Any]]) -> Problems:
+    for name, entry in files.items():
+        path = folder / name
+        if not path.is_file():
+            yield Problem(path, "file", "is missing (listed in the manifest)")
+            continue
+        size = path.stat().st_size
+        if size != entry.get("bytes"):
+            yield Problem(path, "bytes", f"file has {size} bytes, manifest says {entry.get('bytes')}")
+        elif sha256_file(path) != entry.get("sha256"):
+            yield Problem(path, "sha256", "checksum differs from the manifest (file changed or corrupt)")
+
+
+def _stamp_problems(path: Path, name: str, t: np.ndarray) -> Problems:
+    if t.ndim != 1 or t.dtype != np.float64:
+        yield Problem(path, name, f"must be a (N,) float64 array of seconds, got {t.dtype} {t.shape}")
+        return
+    if t.size < 2:
+        yield Problem(path, name, f"needs at least 2 stamps, has {t.size}")
+    if not np.isfinite(t).all():
+        yield Problem(path, name, f"{int((~np.isfinite(t)).sum())} stamps are not finite")
+    elif (bad := np.flatnonzero(np.diff(t) <= 0)).size:
+        yield Problem(path, name, f"not strictly increasing at {bad.size} places, first at index {bad[0] + 1}")
+
+
+def _human_problems(path: Path, a: dict[str, np.ndarray], manifest: dict[str, Any]) -> Problems:
+    for key in ("t", "joints", "conf"):
+        if key not in a:
+            yield Problem(path, key, "array is missing")
+    if any(k not in a for k in ("t", "joints", "conf")):
+        return
+    for key in sorted(set(a) - {"t", "joints", "conf", "interpolated"}):
+        yield Problem(path, key, "unknown array (allowed: t, joints, conf, interpolated)")
+    t, joints, conf = a["t"], a["joints"], a["conf"]
+    stamp_problems = list(_stamp_problems(path, "t", t))
+    yield from stamp_problems
+    n = t.shape[0] if t.ndim == 1 else -1
+    if joints.shape != (n, NUM_JOINTS, 3) or joints.dtype != np.float32:
+        yield Problem(path, "joints", f"must be ({n}, 18, 3) float32, got {joints.dtype} {joints.shape}")
+        return
+    if conf.shape != (n, NUM_JOINTS) or conf.dtype != np.float32:
+        yield Problem(path, "conf", f"must be ({n}, 18) float32, got {conf.dtype} {conf.shape}")
+        return
+    if "interpolated" in a and (a["interpolated"].shape != (n,) or a["interpolated"].dtype != np.bool_):
+        yield Problem(
+            path, "interpolated", f"must be ({n},) bool, got {a['interpolated'].dtype} {a['interpolated'].shape}"
+        )
+    finite = np.isfinite(joints)
+    partial = finite.any(-1) & ~finite.all(-1)
+    if partial.any():
+        yield Problem(path, "joints", f"{int(partial.sum())} joints have some but not all coordinates NaN/inf")
+    missing = ~finite.all(-1)
+    if (bad := np.flatnonzero(missing[:, ROOT])).size:
+        yield Problem(
+            path,
+            "joints",
+            f"root joint (17) is not finite in {bad.size} frames, first at index {bad[0]}; every frame needs a root",
+        )
+    if not np.isfinite(conf).all() or (conf < 0).any() or (conf > 1).any():
+        yield Problem(path, "conf", "confidences must be finite and in [0, 1]")
+    elif (bad_fj := np.argwhere(missing & (conf != 0))).size:
+        f, j = bad_fj[0]
+        yield Problem(
+            path, "conf", f"{len(bad_fj)} missing (NaN) joints have confidence != 0, first frame {f} joint {j}"
+        )
+    present = manifest.get("joints_present")
+    if isinstance(present, list) and all(isinstance(j, int) and 0 <= j < NUM_JOINTS for j in present):
+        absent = np.setdiff1d(np.arange(NUM_JOINTS), present)
+        if absent.size and not missing[:, absent].all():
+            yield Problem(path, "joints", f"joints {absent.tolist()} are not in joints_present but hold values")
+    if not stamp_problems:
+        yield from _span_problems(path, manifest, t)
+
+
+def _span_problems(path: Path, manifest: dict[str, Any], t: np.ndarray) -> Problems:
+    span = manifest.get("time", {})
+    for key, value in (("start", t[0]), ("end", t[-1])):
+        if isinstance(span.get(key), int | float) and abs(span[key] - value) > TIME_TOL_S:
+            yield Problem(path, "t", f"first/last stamp {value:.6f} disagrees with manifest time.{key} {span[key]}")
+    rate = manifest.get("rates_hz", {}).get("human")
+    actual = 1.0 / float(np.median(np.diff(t)))
+    if isinstance(rate, int | float) and abs(actual - rate) > RATE_TOL * max(rate, 1e-9):
+        yield Problem(path, "t", f"median rate {actual:.3f} Hz disagrees with manifest rates_hz.human {rate}")
+
+
+def _robot_problems(path: Path, a: dict[str, np.ndarray]) -> Problems:
+    for key in ("t", "T_map_base", "source"):
+        if key not in a:
+            yield Problem(path, key, "array is missing")
+    if any(k not in a for k in ("t", "T_map_base", "source")):
+        return
+    t, T, source = a["t"], a["T_map_base"], a["source"]
+    yield from _stamp_problems(path, "t", t)
+    m = t.shape[0] if t.ndim == 1 else -1
+    if T.shape != (m, 4, 4) or T.dtype != np.float64:
+        yield Problem(path, "T_map_base", f"must be ({m}, 4, 4) float64, got {T.dtype} {T.shape}")
+        return
+    if not np.isfinite(T).all():
+        yield Problem(path, "T_map_base", f"{int((~np.isfinite(T)).any(axis=(1, 2)).sum())} poses are not finite")
+        return
+    if (bad := np.flatnonzero(np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(-1) > 0)).size:
+        yield Problem(path, "T_map_base", f"bottom row is not [0, 0, 0, 1] in {bad.size} poses, first {bad[0]}")
+    err = rotation_error(T[:, :3, :3])
+    if (bad := np.flatnonzero(err > ROTATION_TOL)).size:
+        yield Problem(
+            path,
+            "T_map_base",
+            f"rotation not orthonormal (error {err.max():.2e} > {ROTATION_TOL}) in "
+            f"{bad.size} poses, first at index {bad[0]}",
+        )
+    valid = [int(s) for s in sq.PoseSource]
+    if source.shape != (m,) or source.dtype != np.uint8:
+        yield Problem(path, "source", f"must be ({m},) uint8, got {source.dtype} {source.shape}")
+    elif (bad := np.flatnonzero(~np.isin(source, valid))).size:
+        yield Problem(path, "source", f"unknown pose source {int(source[bad[0]])} at index {bad[0]} (known: {valid})")
+
+
+def _map_problems(folder: Path, manifest: dict[str, Any]) -> Problems:
+    yaml_path = folder / sq.MAP_YAML
+    try:
+        meta = read_map_yaml(yaml_path)
+        image = folder / str(meta["image"])
+        pixels = read_pgm(image)
+    except FormatError as err:
+        path, _, message = str(err).partition(": ")
+        yield Problem(Path(path), "file", message)
+        return
+    if image.name != sq.MAP_PGM:
+        yield Problem(yaml_path, "image", f"names '{meta['image']}', the sequence's image is '{sq.MAP_PGM}'")
+    spec = manifest.get("map", {})
+    h, w = pixels.shape
+    if (spec.get("width"), spec.get("height")) != (w, h):
+        yield Problem(image, "size", f"image is {w}x{h}, manifest map is {spec.get('width')}x{spec.get('height')}")
+    res = spec.get("resolution_m")
+    if isinstance(res, int | float) and abs(float(meta["resolution"]) - res) > 1e-9:  # type: ignore[arg-type]
+        yield Problem(yaml_path, "resolution", f"{meta['resolution']} disagrees with manifest map {res}")
+    if meta.get("mode", "trinary") == "trinary":
+        levels = np.unique(pixels)
+        stray = np.setdiff1d(levels, [PGM_OCCUPIED, PGM_UNKNOWN, PGM_FREE])
+        if stray.size:
+            yield Problem(image, "pixels", f"trinary map holds levels {stray[:5].tolist()} besides 0/205/254")
+
+
+def _cloud_problems(path: Path, manifest: dict[str, Any]) -> Problems:
+    try:
+        cloud = sq.read_cloud(path)
+    except FormatError as err:
+        yield Problem(path, "file", str(err).removeprefix(f"{path}: "))
+        return
+    points = cloud.points_map
+    if not np.isfinite(points).all():
+        yield Problem(path, "vertex", f"{int((~np.isfinite(points)).any(-1).sum())} points are not finite")
+    described = manifest.get("arrays", {}).get("cloud.ply:vertex", {}).get("shape")
+    if isinstance(described, list) and described[:1] != [points.shape[0]]:
+        yield Problem(path, "vertex", f"holds {points.shape[0]} points, manifest arrays say {described[0]}")
+
+
+def _array_description_problems(
+    folder: Path, manifest: dict[str, Any], loaded: dict[str, dict[str, np.ndarray]]
+) -> Problems:
+    """The manifest's shape/dtype descriptions must match the npz arrays (catches swapped or stale files)."""
+    described = manifest.get("arrays", {})
+    for file_name, arrays in loaded.items():
+        for key, array in arrays.items():
+            spec = described.get(f"{file_name}:{key}")
+            if spec is None:
+                continue
+            if list(array.shape) != spec.get("shape") or array.dtype.name != spec.get("dtype"):
+                yield Problem(
+                    folder / sq.MANIFEST,
+                    f"arrays.{file_name}:{key}",
+                    f"describes {spec.get('dtype')} {spec.get('shape')}, file holds "
+                    f"{array.dtype.name} {list(array.shape)}",
+                )
+
+
+def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
+    """Every problem with a canonical sequence folder, or an empty list.
+
+    Args:
+        path: the sequence folder.
+        checksums: verify each file's sha256 against the manifest.
+    """
+    folder = Path(path)
+    manifest, problems = _manifest(folder / sq.MANIFEST, "sequence")
+    if not isinstance(manifest, dict):
+        return problems
+    if checksums and isinstance(manifest.get("files"), dict):
+        problems.extend(_checksum_problems(folder, manifest["files"]))
+    loaded: dict[str, dict[str, np.ndarray]] = {}
+    for name in (sq.HUMAN_FILE, sq.ROBOT_FILE):
+        try:
+            loaded[name] = read_npz(folder / name)
+        except FormatError as err:
+            problems.append(Problem(folder / name, "file", str(err).removeprefix(f"{folder / name}: ")))
+    if sq.HUMAN_FILE in loaded:
+        problems.extend(_human_problems(folder / sq.HUMAN_FILE, loaded[sq.HUMAN_FILE], manifest))
+    if sq.ROBOT_FILE in loaded:
+        problems.extend(_robot_problems(folder / sq.ROBOT_FILE, loaded[sq.ROBOT_FILE]))
+    problems.extend(_map_problems(folder, manifest))
+    problems.extend(_cloud_problems(folder / sq.CLOUD_FILE, manifest))
+    problems.extend(_array_description_problems(folder, manifest, loaded))
+    problems.extend(_camera_problems(folder / sq.MANIFEST, manifest))
+    return problems
+
+
+def _camera_problems(path: Path, manifest: dict[str, Any]) -> Problems:
+    """Each recorded camera mount must be a rigid transform (the schema checks the fields' types)."""
+    cameras = manifest.get("cameras")
+    for name, doc in cameras.items() if isinstance(cameras, dict) else ():
+        T = np.array(doc.get("T_base_optical") if isinstance(doc, dict) else None, dtype=object)
+        if T.shape != (4, 4) or not all(isinstance(v, int | float) for v in T.flat):
+            continue  # reported by the schema
+        T = T.astype(np.float64)
+        if not np.isfinite(T).all() or np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 0:
+            yield Problem(path, f"cameras.{name}.T_base_optical", "must be finite with bottom row [0, 0, 0, 1]")
+        elif (err := float(rotation_error(T[:3, :3]))) > ROTATION_TOL:
+            yield Problem(path, f"cameras.{name}.T_base_optical", f"rotation not orthonormal (error {err:.2e})")
+
+
+def _split_problems(folder: Path, name: str, entry: dict[str, Any], ids: set[str], checksums: bool) -> Problems:
+    path = folder / str(entry.get("path", ""))
+    try:
+        split = read_json(path)
+    except FormatError as err:
+        yield Problem(path, "file", str(err).removeprefix(f"{path}: "))
+        return
+    if checksums and sha256_file(path) != entry.get("sha256"):
+        yield Problem(path, "sha256", "checksum differs from dataset.json (file changed or corrupt)")
+    errors = list(_schema_problems(path, split, "split"))
+    yield from errors
+    if errors:
+        return
+    if split["name"] != name:
+        yield Problem(path, "name", f"is '{split['name']}', dataset.json lists it as '{name}'")
+    owner: dict[str, str] = {}
+    for set_name, members in split["sets"].items():
+        for seq_id in members:
+            if seq_id not in ids:
+                yield Problem(path, f"sets.{set_name}", f"names sequence '{seq_id}', which the dataset lacks")
+            elif seq_id in owner:
+                yield Problem(path, f"sets.{set_name}", f"sequence '{seq_id}' is also in set '{owner[seq_id]}'")
+            owner[seq_id] = set_name
+
+
+def validate_dataset(path: Path, *, checksums: bool = True) -> list[Problem]:
+    """Every problem with a dataset folder and each of its sequences and splits, or an empty list."""
+    folder = Path(path)
+    manifest_path = folder / ds.DATASET_FILE
+    manifest, problems = _manifest(manifest_path, "dataset")
+    if problems:
+        return problems
+    ids: set[str] = set()
+    for i, entry in enumerate(manifest["sequences"]):
+        seq_folder = folder / entry["path"]
+        if entry["id"] in ids:
+            problems.append(Problem(manifest_path, f"sequences[{i}].id", f"'{entry['id']}' is listed twice"))
+        ids.add(entry["id"])
+        seq_manifest_path = seq_folder / sq.MANIFEST
+        if not seq_manifest_path.is_file():
+            problems.append(Problem(seq_folder, "folder", "sequence folder or its sequence.json is missing"))
+            continue
+        if checksums and sha256_file(seq_manifest_path) != entry["manifest_sha256"]:
+            problems.append(Problem(seq_manifest_path, "sha256", "checksum differs from dataset.json"))
+        seq_problems = validate_sequence(seq_folder, checksums=checksums)
+        problems.extend(seq_problems)
+        if not seq_problems:
+            seq_manifest = read_json(seq_manifest_path)
+            for key in ("id", "building"):
+                if seq_manifest[key] != entry[key]:
+                    problems.append(
+                        Problem(
+                            manifest_path,
+                            f"sequences[{i}].{key}",
+                            f"'{entry[key]}' but the sequence says '{seq_manifest[key]}'",
+                        )
+                    )
+    for name, entry in manifest["splits"].items():
+        problems.extend(_split_problems(folder, name, entry, ids, checksums))
+    return problems
+
+
+def validate_path(path: Path, *, checksums: bool = True) -> list[Problem]:
+    """Validate a dataset folder (has dataset.json) or a sequence folder (has sequence.json).
+
+    Raises:
+        FormatError: the path is neither.
+    """
+    path = Path(path)
+    if (path / ds.DATASET_FILE).is_file():
+        return validate_dataset(path, checksums=checksums)
+    if (path / sq.MANIFEST).is_file():
+        return validate_sequence(path, checksums=checksums)
+    what = "does not exist" if not path.exists() else f"holds neither {ds.DATASET_FILE} nor {sq.MANIFEST}"
+    msg = f"{path}: {what}; pass a realim dataset or sequence folder"
+    raise FormatError(msg)

@@ -1,0 +1,121 @@
+"""Scoring against ground truth: the oracle scores zero, a baseline matches a straightforward loop."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from realim.benchmark.prediction import Prediction
+from realim.benchmark.protocol import load_protocol
+from realim.benchmark.score import format_table, load_truth, score_prediction
+from realim.format.dataset import open_dataset
+from realim.models.baselines import constant_velocity, predict_baseline
+
+V1 = load_protocol("realim-v1")
+PAPER = load_protocol("paper")
+
+
+@pytest.fixture(scope="module")
+def truth(sim_dataset: Path):
+    return load_truth(open_dataset(sim_dataset), "default", "test", V1)
+
+
+def loop_scores(pred: np.ndarray, gt: np.ndarray, frames_by_label: dict[str, list[int]]) -> tuple[dict, dict]:
+    """Path and pose errors per horizon, computed window by window with plain Python."""
+    path, pose = {}, {}
+    for label, frames in frames_by_label.items():
+        p_sum = q_sum = 0.0
+        for w in range(pred.shape[0]):
+            p_w = q_w = 0.0
+            for f in frames:
+                p_w += float(np.hypot(*(pred[w, f, 17, :2] - gt[w, f, 17, :2])))
+                q = 0.0
+                for j in range(17):
+                    q += float(np.linalg.norm((pred[w, f, j] - pred[w, f, 17]) - (gt[w, f, j] - gt[w, f, 17])))
+                q_w += q / 17
+            p_sum += p_w / len(frames)
+            q_sum += q_w / len(frames)
+        path[label] = 1000 * p_sum / pred.shape[0]
+        pose[label] = 1000 * q_sum / pred.shape[0]
+    return path, pose
+
+
+def test_oracle_scores_zero_and_is_marked(sim_dataset: Path, truth) -> None:
+    pred = predict_baseline("oracle", open_dataset(sim_dataset), "default", "test", V1)
+    result = score_prediction(pred, truth, V1, bootstrap_rounds=50)
+    assert result["oracle"] is True and result["windows"] == len(truth.index) > 50
+    assert all(v == 0 for v in result["path_mm"].values()) and all(v == 0 for v in result["pose_mm"].values())
+    assert result["collision_rate"]["ground_truth"] == 0.0
+
+
+@pytest.mark.parametrize("protocol", [V1, PAPER], ids=["realim-v1", "paper"])
+def test_constant_velocity_matches_a_plain_loop(sim_dataset: Path, protocol) -> None:
+    truth = load_truth(open_dataset(sim_dataset), "default", "test", protocol)
+    joints = constant_velocity(truth.history, protocol.future)
+    pred = Prediction(truth.index.window_ids(), joints, None, None, {"method": "cv", "split": "default"})
+    result = score_prediction(pred, truth, protocol, bootstrap_rounds=50)
+    frames = {h.label: list(h.frames) for h in (*protocol.horizons, *protocol.means)}
+    sub = slice(0, 40)  # the loop is slow; 40 windows are plenty to catch an indexing error
+    path, pose = loop_scores(joints[sub].astype(np.float64), truth.future[sub].astype(np.float64), frames)
+    sub_result = score_prediction(replace(pred, window_ids=pred.window_ids[sub], joints=joints[sub]),
+                                  replace(truth, history=truth.history[sub], future=truth.future[sub],
+                                          interpolated=truth.interpolated[sub], seq_of_window=truth.seq_of_window[sub]),
+                                  protocol, bootstrap_rounds=20)  # fmt: skip
+    for label in frames:
+        assert sub_result["path_mm"][label] == pytest.approx(path[label], abs=1e-3)
+        assert sub_result["pose_mm"][label] == pytest.approx(pose[label], abs=1e-3)
+    assert 0 < result["path_mm"]["0.5s"] < result["path_mm"]["3.0s"]
+    lo, hi = result["ci95"]["path_mm"]["3.0s"]
+    assert lo < result["path_mm"]["3.0s"] < hi
+    assert result["final_displacement_mm"] == pytest.approx(result["path_mm"]["3.0s"], rel=1e-6)
+
+
+def test_paper_and_v1_differ_exactly_where_their_frames_do(sim_dataset: Path, truth) -> None:
+    pred = predict_baseline("cv", open_dataset(sim_dataset), "default", "test", V1)
+    v1 = score_prediction(pred, truth, V1, bootstrap_rounds=20)
+    paper = score_prediction(replace(pred, metadata={**pred.metadata, "protocol": "paper"}), truth, PAPER,
+                             bootstrap_rounds=20)  # fmt: skip
+    for label in ("0.5s", "1.0s", "2.0s", "3.0s", "mean3s"):
+        assert paper["path_mm"][label] == pytest.approx(v1["path_mm"][label])
+    assert paper["path_mm"]["1.5s"] > v1["path_mm"]["1.5s"]  # frames 7, 8 lie further ahead than 6, 7
+    assert paper["path_mm"]["mean2s"] < v1["path_mm"]["mean2s"]  # omits the 2.0 s frame
+
+
+def test_best_of_k_and_weighted(sim_dataset: Path, truth) -> None:
+    cv = constant_velocity(truth.history, V1.future)
+    samples = np.stack([cv, truth.future, cv], axis=1)  # the truth is one of three samples
+    prob = np.tile(np.array([0.25, 0.5, 0.25], np.float32), (len(cv), 1))
+    pred = Prediction(truth.index.window_ids(), cv, samples, prob, {"method": "k"})
+    result = score_prediction(pred, truth, V1, bootstrap_rounds=20)
+    mk = result["min_k"]
+    assert mk["k"] == 3 and all(v == 0 for v in mk["path_mm"].values())
+    for label, value in result["path_mm"].items():
+        assert mk["weighted_path_mm"][label] == pytest.approx(0.5 * value, abs=1e-3)
+
+
+def test_breakdowns_add_up(truth, sim_dataset: Path) -> None:
+    pred = predict_baseline("zero", open_dataset(sim_dataset), "default", "test", V1)
+    result = score_prediction(pred, truth, V1, bootstrap_rounds=20)
+    groups = result["per_sequence"].values()
+    assert sum(g["windows"] for g in groups) == result["windows"]
+    weighted = sum(g["windows"] * g["path_mm"]["3.0s"] for g in groups) / result["windows"]
+    assert weighted == pytest.approx(result["path_mm"]["3.0s"], rel=1e-6)
+    assert set(result["per_building"]) <= {"ha", "hb"}
+
+
+def test_path_only_prediction_has_no_pose(truth) -> None:
+    joints = constant_velocity(truth.history, V1.future)
+    joints[:, :, :17] = np.nan
+    pred = Prediction(truth.index.window_ids(), joints, None, None, {"method": "path"})
+    result = score_prediction(pred, truth, V1, bootstrap_rounds=20)
+    assert result["pose_mm"] is None and result["path_mm"]["1.0s"] > 0
+    table = format_table(result)
+    assert "pose (mm)" in table and "n/a" in table
+
+
+def test_table_has_the_paper_layout(sim_dataset: Path, truth) -> None:
+    pred = predict_baseline("cv", open_dataset(sim_dataset), "default", "test", V1)
+    table = format_table(score_prediction(pred, truth, V1, bootstrap_rounds=20)).splitlines()
+    assert table[1].split() == ["0.5s", "1.0s", "1.5s", "2.0s", "3.0s", "mean2s", "mean3s"]
+    assert table[3].startswith("path (mm)") and table[5].startswith("pose (mm)")

@@ -1,0 +1,37 @@
+import pytest
+
+from realim.benchmark.splits import authors_realim, by_sequence, cross_building
+from realim.errors import ProtocolError
+
+IDS = [f"{b}_f1_seq{i}" for b in ("ha", "hb", "hc", "hd", "he") for i in (1, 2)]
+BUILDINGS = {i: i[:2] for i in IDS}
+
+
+def test_by_sequence_is_seeded_disjoint_and_complete() -> None:
+    a, b, c = by_sequence(IDS, seed=1), by_sequence(IDS, seed=1), by_sequence(IDS, seed=2)
+    assert a == b and a != c
+    members = [i for ids in a.sets.values() for i in ids]
+    assert sorted(members) == sorted(IDS)
+    assert (len(a.sets["train"]), len(a.sets["val"]), len(a.sets["test"])) == (7, 1, 2)
+
+
+def test_cross_building_never_trains_on_a_test_building() -> None:
+    split = cross_building(BUILDINGS, seed=4)
+    test_b = {BUILDINGS[i] for i in split.sets["test"]}
+    assert len(test_b) == 1
+    assert not test_b & {BUILDINGS[i] for i in (*split.sets["train"], *split.sets["val"])}
+    named = cross_building(BUILDINGS, test_buildings=["hb", "he"])
+    assert {BUILDINGS[i] for i in named.sets["test"]} == {"hb", "he"}
+    with pytest.raises(ProtocolError, match="unknown test buildings"):
+        cross_building(BUILDINGS, test_buildings=["zz"])
+    with pytest.raises(ProtocolError, match="nothing is left to train on"):
+        cross_building(BUILDINGS, test_buildings=["ha", "hb", "hc", "hd", "he"])
+
+
+def test_authors_split_by_name_with_or_without_the_raw_suffix() -> None:
+    real = ["kl_f2_seq1_raw", "kl_f4_seq2_raw", "me_f2_seq2_raw", "op_seq3_raw", "me_f2_seq1_raw", "op_seq1_raw"]
+    split = authors_realim(real)
+    assert split.sets["test"] == ("me_f2_seq1_raw",) and len(split.sets["train"]) == 4 and split.sets["val"] == ()
+    assert authors_realim([r.removesuffix("_raw") for r in real], val_fraction=0.25).sets["val"] != ()
+    with pytest.raises(ProtocolError, match=r"needs sequences \['op_seq3'\]"):
+        authors_realim(real[:3] + real[4:])

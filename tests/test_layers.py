@@ -1,0 +1,122 @@
+"""The allowed import directions between realim's layers (docs/architecture.md), read from the source.
+
+Every `import` and `from ... import` counts, lazy ones inside functions too: a lazy import is still a dependency.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# source folder -> the dotted package it installs as (pyproject's package-dir mapping)
+FOLDERS = {"realim": "realim", "converters": "realim.converters", "leaderboard": "realim.leaderboard",
+           "schemas": "realim.schemas"}  # fmt: skip
+
+BASE = "base"
+APPS = "apps"
+# the first matching prefix names the layer; the package itself and its shared helpers are the base
+LAYER_OF_PREFIX = (
+    ("realim.format", "format"),
+    ("realim.raw", "raw"),
+    ("realim.converters", "converters"),
+    ("realim.benchmark", "benchmark"),
+    ("realim.sim", "sim"),
+    ("realim.models", "models"),
+    ("realim.viewer", "viewer"),
+    ("realim.leaderboard", "leaderboard"),
+    ("realim.cli", APPS),
+    ("realim.demo", APPS),
+    ("realim.roundtrip", APPS),
+    ("realim.__main__", APPS),
+    ("realim", BASE),
+)
+ALLOWED = {
+    BASE: {BASE},
+    "format": {BASE, "format"},
+    "raw": {BASE, "format", "raw"},
+    "converters": {BASE, "format", "raw", "converters"},
+    "benchmark": {BASE, "format", "benchmark"},
+    "sim": {BASE, "format", "raw", "benchmark", "sim"},
+    "models": {BASE, "format", "benchmark", "models"},
+    "viewer": {BASE, "format", "benchmark", "viewer"},
+    "leaderboard": {BASE, "format", "benchmark", "models", "leaderboard"},
+}
+
+
+def layer(module: str) -> str:
+    for prefix, name in LAYER_OF_PREFIX:
+        if module == prefix or module.startswith(prefix + "."):
+            return name
+    msg = f"{module} is in no layer"
+    raise AssertionError(msg)
+
+
+def modules() -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    for folder, package in FOLDERS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = path.relative_to(ROOT / folder).with_suffix("").parts
+            parts = parts[:-1] if parts[-1] == "__init__" else parts
+            found[".".join((package, *parts))] = path
+    return found
+
+
+def realim_imports(module: str, path: Path) -> set[str]:
+    """Every realim module that `module`'s source imports (relative imports resolved)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                name = ".".join([*base, node.module] if node.module else base)
+            else:
+                name = node.module or ""
+            out.add(name)
+    return {n for n in out if n == "realim" or n.startswith("realim.")}
+
+
+ALL = modules()
+
+
+def test_every_source_module_is_in_a_layer() -> None:
+    assert len(ALL) > 100
+    assert {layer(m) for m in ALL} >= set(ALLOWED) - {"leaderboard"}
+
+
+def violations(module: str, path: Path) -> list[str]:
+    mine = layer(module)
+    return sorted(f"{n} ({layer(n)})" for n in realim_imports(module, path) if layer(n) not in ALLOWED[mine])
+
+
+@pytest.mark.parametrize("module", sorted(m for m in ALL if layer(m) != APPS))
+def test_imports_follow_the_layers(module: str) -> None:
+    wrong = violations(module, ALL[module])
+    assert not wrong, f"{module} ({layer(module)}) may import only {sorted(ALLOWED[layer(module)])}, not {wrong}"
+
+
+def test_simulator_and_converters_do_not_know_each_other() -> None:
+    for module, path in ALL.items():
+        names = realim_imports(module, path)
+        if layer(module) == "sim":
+            assert not any(layer(n) == "converters" for n in names), module
+        if layer(module) == "converters":
+            assert not any(layer(n) == "sim" for n in names), module
+
+
+def test_a_reach_up_the_flow_is_caught(tmp_path: Path) -> None:
+    """The checker itself: lazy, relative and aliased imports against the layers are all flagged."""
+    source = tmp_path / "sequence.py"
+    source.write_text(
+        "import numpy\nfrom ..maps import OccupancyGrid\nfrom . import skeleton\n"
+        "def f():\n    from realim.sim.synth import SynthConfig\n    import realim.converters.convert as c\n"
+    )
+    assert violations("realim.format.sequence", source) == [
+        "realim.converters.convert (converters)",
+        "realim.sim.synth (sim)",
+    ]
+    assert realim_imports("realim.format.sequence", source) >= {"realim.maps", "realim.format"}
