@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -17,6 +17,72 @@ from realim.format.skeleton import ROOT
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt
 
 MM = 1000.0
+
+# Horizon label ("0.5s", ..., "mean3s") -> error in mm; None where no window has a value.
+HorizonMM = dict[str, float | None]
+# Horizon label -> [low, high] 95 % interval in mm; None where it cannot be computed.
+HorizonCI = dict[str, list[float] | None]
+
+
+class GroupScore(TypedDict):
+    """The errors of a subset of the windows (one sequence, one building)."""
+
+    windows: int
+    path_mm: HorizonMM
+    pose_mm: HorizonMM | None
+
+
+class Intervals(TypedDict):
+    path_mm: HorizonCI
+    pose_mm: HorizonCI | None
+
+
+class CollisionRate(TypedDict):
+    """Share of windows whose root path crosses an occupied cell, of the prediction and of the truth."""
+
+    prediction: float
+    ground_truth: float
+
+
+class MinK(TypedDict):
+    """Best-of-K and probability-weighted errors of a file with K samples per window."""
+
+    k: int
+    selection: str
+    path_mm: HorizonMM
+    weighted_path_mm: HorizonMM
+    final_displacement_mm: float
+    pose_mm: HorizonMM | None
+    weighted_pose_mm: HorizonMM | None
+
+
+class Scorer(TypedDict):
+    name: str
+    version: str
+
+
+class ScoreRecord(TypedDict):
+    """What `realim score --json` writes and the benchmark server stores: schemas/score.schema.json."""
+
+    protocol: str
+    protocol_sha256: str
+    split: str | None
+    set: str | None
+    windows: int
+    path_mm: HorizonMM
+    pose_mm: HorizonMM | None
+    method: str | None
+    oracle: bool
+    dataset: dict[str, Any] | None
+    interpolated_windows: int
+    ci95: Intervals
+    final_displacement_mm: float | None
+    average_displacement_mm: float | None
+    collision_rate: CollisionRate
+    min_k: MinK | None
+    per_sequence: dict[str, GroupScore]
+    per_building: dict[str, GroupScore]
+    scorer: Scorer
 
 
 @dataclass(frozen=True)
@@ -59,9 +125,9 @@ def load_truth(dataset: DatasetReader, split: str, set_name: str, protocol: Prot
     )
 
 
-def _label_means(per_window: NDArrayF64, labels: tuple[str, ...]) -> dict[str, float | None]:
+def _label_means(per_window: NDArrayF64, labels: tuple[str, ...]) -> HorizonMM:
     """Mean over windows per horizon column, in mm; None where no window has a value."""
-    out: dict[str, float | None] = {}
+    out: HorizonMM = {}
     for k, label in enumerate(labels):
         col = per_window[:, k]
         col = col[np.isfinite(col)]
@@ -78,22 +144,23 @@ def _collision_rate(truth: Truth, roots_xy: NDArrayF64) -> float:
     return round(float(hits.mean()), 6) if hits.size else 0.0
 
 
-def _breakdown(truth: Truth, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...]) -> dict[str, Any]:
-    by_seq: dict[str, Any] = {}
+def _breakdown(
+    truth: Truth, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...]
+) -> tuple[dict[str, GroupScore], dict[str, GroupScore]]:
+    """Errors per sequence and per building (sorted by name)."""
+    by_seq: dict[str, GroupScore] = {}
     by_building: dict[str, list[int]] = {}
     for s, seq_id in enumerate(truth.index.sequence_ids):
         sel = np.flatnonzero(truth.seq_of_window == s)
         by_building.setdefault(truth.buildings[s], []).extend(sel.tolist())
         by_seq[seq_id] = _group(sel, path_h, pose_h, labels)
-    return {
-        "per_sequence": by_seq,
-        "per_building": {
-            b: _group(np.array(sel, dtype=np.int64), path_h, pose_h, labels) for b, sel in sorted(by_building.items())
-        },
+    per_building = {
+        b: _group(np.array(sel, dtype=np.int64), path_h, pose_h, labels) for b, sel in sorted(by_building.items())
     }
+    return by_seq, per_building
 
 
-def _group(sel: NDArrayInt, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...]) -> dict[str, Any]:
+def _group(sel: NDArrayInt, path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...]) -> GroupScore:
     return {
         "windows": int(sel.size),
         "path_mm": _label_means(path_h[sel], labels),
@@ -103,7 +170,7 @@ def _group(sel: NDArrayInt, path_h: NDArrayF64, pose_h: NDArrayF64 | None, label
 
 def score_prediction(
     pred: Prediction, truth: Truth, protocol: Protocol, *, bootstrap_rounds: int = 1000
-) -> dict[str, Any]:
+) -> ScoreRecord:
     """Every metric of a prediction against the truth, in the JSON shape the server stores.
 
     Top level: `protocol`, `split`, `set`, `windows`, then `path_mm` and `pose_mm` (horizon label -> mm;
@@ -117,7 +184,8 @@ def score_prediction(
     pose_h = horizon_errors(pose_f, horizons)
     has_pose = bool(np.isfinite(pose_h).any()) and not pred.path_only
     pose_h_or_none = pose_h if has_pose else None
-    result: dict[str, Any] = {
+    per_sequence, per_building = _breakdown(truth, path_h, pose_h_or_none, labels)
+    return {
         "protocol": protocol.name,
         "protocol_sha256": protocol.sha256,
         "split": pred.metadata.get("split"),
@@ -137,18 +205,18 @@ def score_prediction(
             "ground_truth": _collision_rate(truth, truth.future[:, :, ROOT, :2].astype(np.float64)),
         },
         "min_k": _min_k(pred, truth, protocol, horizons, labels, has_pose),
-        **_breakdown(truth, path_h, pose_h_or_none, labels),
+        "per_sequence": per_sequence,
+        "per_building": per_building,
         "scorer": {"name": "realim", "version": __version__},
     }
-    return result
 
 
-def _ci(path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...], rounds: int) -> dict[str, Any]:
+def _ci(path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...], rounds: int) -> Intervals:
     """95% bootstrap intervals of path and pose at each horizon, in mm (one set of resamples for both)."""
     columns = path_h if pose_h is None else np.concatenate([path_h, pose_h], axis=1)
     bounds = bootstrap_ci(columns, rounds=rounds) * MM
 
-    def as_dict(rows: NDArrayF64) -> dict[str, list[float] | None]:
+    def as_dict(rows: NDArrayF64) -> HorizonCI:
         return {lab: [round(float(b[0]), 3), round(float(b[1]), 3)] if np.isfinite(b).all() else None
                 for lab, b in zip(labels, rows, strict=True)}  # fmt: skip
 
@@ -163,7 +231,7 @@ def _min_k(
     horizons: tuple[Any, ...],
     labels: tuple[str, ...],
     has_pose: bool,
-) -> dict[str, Any] | None:
+) -> MinK | None:
     """Best-of-K (sample with the lowest average path error) and probability-weighted errors."""
     if pred.samples is None or pred.prob is None:
         return None
@@ -173,7 +241,7 @@ def _min_k(
     best = best_of_k(path_k)
     rows = np.arange(best.size)
     weights = pred.prob.astype(np.float64)[:, :, None]
-    out: dict[str, Any] = {
+    out: MinK = {
         "k": int(pred.samples.shape[1]),
         "selection": "sample with the lowest mean path error over all future frames",
         "path_mm": _label_means(horizon_errors(path_k[rows, best], horizons), labels),
@@ -188,7 +256,7 @@ def _min_k(
     return out
 
 
-def score_file(path: Path, dataset: DatasetReader, split: str, set_name: str, protocol: Protocol) -> dict[str, Any]:
+def score_file(path: Path, dataset: DatasetReader, split: str, set_name: str, protocol: Protocol) -> ScoreRecord:
     """Validate and score one prediction file (the whole of `realim score`, less the printing).
 
     Raises:
@@ -205,7 +273,7 @@ def _fmt(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.1f}"
 
 
-def format_table(result: dict[str, Any]) -> str:
+def format_table(result: ScoreRecord) -> str:
     """The result laid out like the paper's Table II: one row for path, one for pose, a column per horizon."""
     labels = list(result["path_mm"])
     width = max(8, *(len(lab) + 2 for lab in labels))
@@ -216,12 +284,15 @@ def format_table(result: dict[str, Any]) -> str:
         head,
         "-" * len(head),
     ]
-    for name, key in (("path (mm)", "path_mm"), ("pose (mm)", "pose_mm")):
-        values = result[key] or dict.fromkeys(labels)
+    rows = (
+        ("path (mm)", result["path_mm"], result["ci95"]["path_mm"]),
+        ("pose (mm)", result["pose_mm"], result["ci95"]["pose_mm"]),
+    )
+    for name, means, ci in rows:
+        values = means or dict.fromkeys(labels)
         lines.append(f"{name:<12}" + "".join(f"{_fmt(values[lab]):>{width}}" for lab in labels))
-        ci = result["ci95"][key]
         if ci:
-            half = [None if ci[lab] is None else (ci[lab][1] - ci[lab][0]) / 2 for lab in labels]
+            half = [None if (b := ci[lab]) is None else (b[1] - b[0]) / 2 for lab in labels]
             lines.append(f"{'  95% CI +-':<12}" + "".join(f"{_fmt(h):>{width}}" for h in half))
     cr = result["collision_rate"]
     lines.append(

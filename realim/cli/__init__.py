@@ -1,9 +1,12 @@
 """The `realim` command: a thin click shell over library functions.
 
-Each subcommand lives in a module of its own here and registers itself on `cli`. Any `RealimError` becomes one
-line on stderr and exit status 2; click's own usage errors also exit 2.
+Each subcommand lives in a module of its own here and registers itself on `cli`. Any `RealimError`, and any
+`OSError` (disk full, permission denied, a path that is not a folder) or `MemoryError`, becomes one line on stderr
+and exit status 2; click's own usage errors also exit 2. Writers build their outputs aside and rename them into
+place, so an error leaves nothing half-written.
 """
 
+import errno
 import importlib
 import pkgutil
 import sys
@@ -17,15 +20,34 @@ from realim.errors import RealimError
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
 
+def describe_os_error(err: OSError) -> str:
+    """One line for an operating-system error: the path(s), what the system said, the errno's name.
+
+    >>> describe_os_error(OSError(errno.ENOSPC, "No space left on device", "/data/out.npz"))
+    '/data/out.npz: No space left on device (ENOSPC); nothing was written there'
+    """
+    where = ": ".join(str(f) for f in (err.filename, err.filename2) if f is not None)
+    what = err.strerror or str(err) or type(err).__name__
+    code = f" ({errno.errorcode[err.errno]})" if err.errno in errno.errorcode else ""
+    return f"{where + ': ' if where else ''}{what}{code}; nothing was written there"
+
+
 class RealimGroup(click.Group):
-    """A click group that reports `RealimError`s as one line and exit status 2, never a traceback."""
+    """A click group that reports errors as one line and exit status 2, never a traceback."""
 
     def invoke(self, ctx: click.Context) -> Any:
-        """Run the subcommand, translating realim's errors."""
+        """Run the subcommand, translating realim's, the system's and memory errors."""
         try:
             return super().invoke(ctx)
         except RealimError as err:
             click.echo(f"realim: error: {err}", err=True)
+            ctx.exit(2)
+        except OSError as err:
+            click.echo(f"realim: error: {describe_os_error(err)}", err=True)
+            ctx.exit(2)
+        except MemoryError:
+            msg = "out of memory; free memory or give the command a smaller input (fewer sequences, --jobs 1)"
+            click.echo(f"realim: error: {msg}", err=True)
             ctx.exit(2)
         except KeyboardInterrupt:
             click.echo("realim: interrupted; nothing half-written was left behind", err=True)

@@ -1,5 +1,6 @@
 """Scoring against ground truth: the oracle scores zero, a baseline matches a straightforward loop."""
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from realim.benchmark.prediction import Prediction
 from realim.benchmark.protocol import load_protocol
 from realim.benchmark.score import format_table, load_truth, score_prediction
 from realim.format.dataset import open_dataset
+from realim.schema import schema_errors
 from realim.models.baselines import constant_velocity, predict_baseline
 
 V1 = load_protocol("realim-v1")
@@ -119,3 +121,27 @@ def test_table_has_the_paper_layout(sim_dataset: Path, truth) -> None:
     table = format_table(score_prediction(pred, truth, V1, bootstrap_rounds=20)).splitlines()
     assert table[1].split() == ["0.5s", "1.0s", "1.5s", "2.0s", "3.0s", "mean2s", "mean3s"]
     assert table[3].startswith("path (mm)") and table[5].startswith("pose (mm)")
+
+
+def test_every_record_shape_conforms_to_the_score_schema(truth) -> None:
+    """Full pose, path only and K samples: each record validates, and the schema is strict enough to catch drift."""
+    cv = constant_velocity(truth.history, V1.future)
+    path_only = cv.copy()
+    path_only[:, :, :17] = np.nan
+    samples = np.stack([cv, truth.future], axis=1)
+    prob = np.full((len(cv), 2), 0.5, np.float32)
+    ids = truth.index.window_ids()
+    records = [
+        score_prediction(Prediction(ids, cv, None, None, {"method": "cv"}), truth, V1, bootstrap_rounds=20),
+        score_prediction(Prediction(ids, path_only, None, None, {"method": "p"}), truth, V1, bootstrap_rounds=20),
+        score_prediction(Prediction(ids, cv, samples, prob, {"method": "k"}), truth, V1, bootstrap_rounds=20),
+    ]
+    for record in records:
+        assert schema_errors(json.loads(json.dumps(record)), "score") == []
+    broken = json.loads(json.dumps(records[0]))
+    broken["path_mm"]["3.0s"] = -1.0
+    building = next(iter(broken["per_building"]))
+    broken["per_building"][building]["extra"] = 1
+    del broken["scorer"]
+    fields = {field for field, _ in schema_errors(broken, "score")}
+    assert fields == {"(top level)", "path_mm.3.0s", f"per_building.{building}"}
