@@ -4,10 +4,20 @@ from pathlib import Path
 
 import pytest
 from raw_recordings import recording
+from shared_data import require_shared
 
 from realim.sim.synth import SynthConfig, synth_canonical
 
 SMALL = SynthConfig(buildings=2, sequences_per_building=2, minutes=0.5, seed=3, actors=2)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "shared_data(*paths): needs real test data from ../shared/data")
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    for mark in item.iter_markers("shared_data"):
+        require_shared(*mark.args)
 
 
 @pytest.fixture(autouse=True, scope="session")

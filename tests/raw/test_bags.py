@@ -117,7 +117,7 @@ def test_classify_and_mixed_inputs(formats_recording: Path, tmp_path: Path) -> N
         Recording([tmp_path])
 
 
-@pytest.mark.skipif(not ROS1_BAGS.is_dir(), reason="real ROS1 bags not present")
+@pytest.mark.shared_data(ROS1_BAGS)
 def test_real_bags_open_list_stream_and_decode() -> None:
     bags = sorted(ROS1_BAGS.rglob("*.bag"))
     assert len(bags) == 4

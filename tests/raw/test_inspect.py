@@ -3,7 +3,7 @@ from pathlib import Path
 
 from click.testing import CliRunner
 from raw_recordings import SEQ, rig_of
-from shared_data import ROS1_BAGS
+from shared_data import ROS1_BAGS, require_shared
 
 from realim.cli import cli
 from realim.raw.inspect import format_inspection, inspect_path
@@ -43,8 +43,7 @@ def test_inspect_reports_gaps_and_the_unfinished_bag(faulty_recording: Path) -> 
 
 def test_inspect_real_bags_on_the_command_line() -> None:
     bag = ROS1_BAGS / "robot_localization" / "test" / "test2.bag"
-    if not bag.exists():
-        return
+    require_shared(bag)
     result = CliRunner().invoke(cli, ["inspect", str(bag)])
     assert result.exit_code == 0
     assert "sensor_msgs/msg/Imu" in result.output and "nav_msgs/msg/Odometry" in result.output

@@ -24,7 +24,7 @@ from realim.sim.gait_stats import gait_statistics, steady_walking, torso_facing_
 from realim.sim.walker import Walk
 
 RATE = 30.0
-needs_capture = pytest.mark.skipif(not CAPTURE.is_dir(), reason="needs the Bandai Namco capture")
+needs_capture = pytest.mark.shared_data(CAPTURE)
 
 LEG = """HIERARCHY
 ROOT hips

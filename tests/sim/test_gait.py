@@ -5,6 +5,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 from shared_data import MOCAP as CAPTURE
+from shared_data import require_shared
 
 from realim.errors import SimError
 from realim.format.skeleton import RIGID_BONES, ROOT, Joint, bone_lengths
@@ -303,8 +304,7 @@ RATIO_TOLERANCE = 0.10
 
 @pytest.fixture(scope="module")
 def capture() -> list[tuple[GaitStats, GaitStats]]:
-    if not CAPTURE.is_dir():
-        pytest.skip("needs the Bandai Namco capture in ../shared/data")
+    require_shared(CAPTURE)
     from realim.sim.bvh import load_motion
 
     pairs = []

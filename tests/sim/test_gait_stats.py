@@ -125,7 +125,7 @@ def test_malformed_tracks_are_refused() -> None:
         steady_walking(pendulum_walker(speed_profile=np.zeros(300)), RATE)
 
 
-@pytest.mark.skipif(not CAPTURE.is_dir(), reason="needs the Bandai Namco capture in ../shared/data")
+@pytest.mark.shared_data(CAPTURE)
 def test_real_capture_statistics_are_those_of_normal_walking() -> None:
     from realim.sim.bvh import load_motion
 

@@ -118,7 +118,7 @@ def test_config_errors_and_no_overwrite(sim_dataset: Path, sim_config: SynthConf
         synth_canonical(sim_dataset, sim_config, progress=False)
 
 
-@pytest.mark.skipif(not MOCAP.is_dir(), reason="real motion capture (../shared/data) not present")
+@pytest.mark.shared_data(MOCAP)
 def test_retargeted_real_motion_makes_a_valid_dataset(tmp_path: Path) -> None:
     from realim.format.validate import validate_path
 
