@@ -42,7 +42,8 @@ def main() -> None:
             for method in METHODS:
                 result = score_prediction(predict_baseline(method, ds, split, "test", protocol), truth, protocol)
                 cells = [f"{result['path_mm'][lab]:.1f}" for lab in labels]
-                cells += [f"{result['pose_mm'][lab]:.1f}" for lab in labels]
+                pose = result["pose_mm"] or {}
+                cells += [f"{pose.get(lab) or float('nan'):.1f}" for lab in labels]
                 print(f"| {method} | " + " | ".join(cells) + f" | {result['collision_rate']['prediction']:.1%} |")
 
 

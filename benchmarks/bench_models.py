@@ -14,11 +14,11 @@ the windows whose future turns, and (Sim-IM) the turns within 2 m of a junction.
 """
 
 import argparse
+import functools
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -27,7 +27,7 @@ from benchmarks.common import median_time, pin_one_core
 from realim.benchmark.inputs import MapVariant
 from realim.benchmark.prediction import Prediction
 from realim.benchmark.protocol import Protocol, load_protocol
-from realim.benchmark.score import Truth, load_truth, score_prediction
+from realim.benchmark.score import ScoreRecord, Truth, load_truth, score_prediction
 from realim.format.dataset import DatasetReader, open_dataset
 from realim.models.baselines import predict_baseline
 from realim.models.config import ModelKind, load_config
@@ -98,8 +98,8 @@ def latency() -> None:
         one, many = _inputs(1), _inputs(64)
         with torch.inference_mode():
             model(*one)  # warm-up
-            t1, cpu1 = _wall_and_cpu(lambda m=model, x=one: m(*x), reps)
-            t64, _ = median_time(lambda m=model, x=many: m(*x), max(3, reps // 20))
+            t1, cpu1 = _wall_and_cpu(functools.partial(model, *one), reps)
+            t64, _ = median_time(functools.partial(model, *many), max(3, reps // 20))
         times[config] = t1
         cells = f"{count_parameters(model):,} | {t1 * 1e3:.2f} | {cpu1 * 1e3:.2f} | {64 / t64:,.0f}"
         print(f"| PathNet+GRU {config} | {cells} |")
@@ -131,7 +131,7 @@ def _predict(source: str, variant: MapVariant | None, folder: Path, ds: DatasetR
     return predict_checkpoint(path, ds, split, "test", protocol, map_variant=variant) if path.is_file() else None
 
 
-def _row(label: str, result: dict[str, Any], labels: tuple[str, ...]) -> str:
+def _row(label: str, result: ScoreRecord, labels: tuple[str, ...]) -> str:
     def cell(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.1f}"
 

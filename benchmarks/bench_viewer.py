@@ -91,13 +91,14 @@ def start_and_probe(command: list[str], steps: int) -> Run:
     """Start `realim view`, time its first frame, step the timeline `steps` times, then Ctrl-C it."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None
     try:
         select.select([proc.stdout], [], [], 120.0)
-        line = proc.stdout.readline()  # type: ignore[union-attr]
+        line = proc.stdout.readline()
         listening = time.perf_counter() - t0
         match = re.search(r"(http://\S+/)", line)
         if match is None:
-            msg = f"no address in {line!r}: {proc.stderr.read() if proc.stderr else ''}"  # type: ignore[union-attr]
+            msg = f"no address in {line!r}: {proc.stderr.read()}"
             raise RuntimeError(msg)
         probe = Probe.open(match[1])
         got = probe.receive_until(lambda m: m.get("name") == "/map/cloud" and "props" in m, timeout_s=60.0)
@@ -128,7 +129,9 @@ def browser_first_frame(command: list[str], png: Path, colors: np.ndarray) -> fl
     tinted = np.unique(colors[np.ptp(colors, axis=1) >= 12], axis=0)
 
     def shows_scene(path: Path) -> bool:
-        view = cv2.imread(str(path), cv2.IMREAD_COLOR)[::2, : 1280 - 350 : 2, ::-1].reshape(-1, 3).astype(np.int16)
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        assert image is not None, path
+        view = image[::2, : 1280 - 350 : 2, ::-1].reshape(-1, 3).astype(np.int16)
         person = (np.abs(view - np.array(PERSON_RGB)).max(axis=-1) <= 40).sum() >= 5
         cloud = np.zeros(len(view), dtype=bool)
         for rgb in tinted:
@@ -148,9 +151,10 @@ def browser_first_frame(command: list[str], png: Path, colors: np.ndarray) -> fl
 def _time_first_frame(page: Page, command: list[str], png: Path, shows_scene: Callable[[Path], bool]) -> float:
     t0 = time.perf_counter()
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert proc.stdout is not None
     try:
         select.select([proc.stdout], [], [], 120.0)
-        url = re.search(r"(http://\S+/)", proc.stdout.readline())[1]  # type: ignore[index,union-attr]
+        url = re.search(r"(http://\S+/)", proc.stdout.readline())[1]  # type: ignore[index]
         page.open(url)
         page.wait_for(png, shows_scene, timeout_s=120.0, every_s=0.05)
         return time.perf_counter() - t0

@@ -1,8 +1,8 @@
 """Where the real third-party test data lives (never shipped): ../shared/data beside the repository.
 
-$REALIM_SHARED_DATA, when set, is the only place looked at. A test that needs the data is marked `@pytest.mark.shared_data(PATH, ...)` (or calls
-`require_shared(PATH)`): where the data is absent it is skipped on a developer's machine, and FAILS under CI
-(`CI=true`), so a CI run without the data can never look green.
+$REALIM_SHARED_DATA, when set, is the only place looked at. A test that needs the data is marked
+`@pytest.mark.shared_data(PATH, ...)` (or calls `require_shared(PATH)`): where the data is absent it is skipped on
+a developer's machine, and FAILS under CI (`CI=true`), so a CI run without the data can never look green.
 """
 
 import os

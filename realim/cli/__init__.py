@@ -28,7 +28,7 @@ def describe_os_error(err: OSError) -> str:
     """
     where = ": ".join(str(f) for f in (err.filename, err.filename2) if f is not None)
     what = err.strerror or str(err) or type(err).__name__
-    code = f" ({errno.errorcode[err.errno]})" if err.errno in errno.errorcode else ""
+    code = f" ({errno.errorcode[err.errno]})" if err.errno is not None and err.errno in errno.errorcode else ""
     return f"{where + ': ' if where else ''}{what}{code}; nothing was written there"
 
 

@@ -11,8 +11,8 @@ from realim.benchmark.prediction import Prediction
 from realim.benchmark.protocol import load_protocol
 from realim.benchmark.score import format_table, load_truth, score_prediction
 from realim.format.dataset import open_dataset
-from realim.schema import schema_errors
 from realim.models.baselines import constant_velocity, predict_baseline
+from realim.schema import schema_errors
 
 V1 = load_protocol("realim-v1")
 PAPER = load_protocol("paper")

@@ -83,7 +83,7 @@ def test_a_write_past_the_file_size_limit_is_one_line_and_leaves_nothing(sim_dat
 
     cmd = [sys.executable, "-m", "realim", "predict", "--method", "cv", "--dataset", str(sim_dataset),
            "-o", str(out / "cv.npz")]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, preexec_fn=limit)  # noqa: PLW1509
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, preexec_fn=limit)
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr and proc.stderr.strip().count("\n") == 0
     assert "File too large (EFBIG)" in proc.stderr
