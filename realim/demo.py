@@ -22,6 +22,8 @@ from realim.models.baselines import predict_baseline
 from realim.sim.recording import RawConfig
 from realim.sim.synth import SynthConfig, synth_canonical
 
+__all__ = ["DEMO_CONFIG", "STEPS", "DemoConfig", "Echo", "run_demo", "view_command"]
+
 Echo = Callable[[str], None]
 
 

@@ -1,5 +1,17 @@
 """One exception family per kind of failure; the CLI turns any of them into one line and exit status 2."""
 
+__all__ = [
+    "ConvertError",
+    "FormatError",
+    "ModelError",
+    "OutputExistsError",
+    "ProtocolError",
+    "RealimError",
+    "SimError",
+    "SubmissionError",
+    "ViewerError",
+]
+
 
 class RealimError(Exception):
     """Base of every error realim reports to a user: the message is one line saying what, where and the fix."""

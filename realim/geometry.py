@@ -4,6 +4,18 @@ import numpy as np
 
 from realim.typing import NDArrayF64, NDArrayFloat
 
+__all__ = [
+    "interpolate_poses",
+    "invert",
+    "planar_pose",
+    "rot_z",
+    "rotation_error",
+    "se3",
+    "transform_points",
+    "wrap_angle",
+    "yaw_of",
+]
+
 
 def se3(R: NDArrayFloat, t: NDArrayFloat) -> NDArrayF64:
     """Assemble transforms from rotations and translations.

@@ -16,6 +16,21 @@ import numpy as np
 
 from realim.errors import FormatError, OutputExistsError
 
+__all__ = [
+    "atomic_dir",
+    "atomic_file",
+    "dumps_json",
+    "read_json",
+    "read_npz",
+    "read_shipped_or_file",
+    "refuse_existing",
+    "save_json",
+    "sha256_file",
+    "shipped_names",
+    "write_json",
+    "write_npz",
+]
+
 # Fixed zip member time so that the same arrays give the same bytes (np.savez stamps the wall clock).
 _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 

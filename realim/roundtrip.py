@@ -25,6 +25,8 @@ from realim.format.skeleton import JOINT_NAMES, ROOT
 from realim.geometry import interpolate_poses, wrap_angle, yaw_of
 from realim.typing import NDArrayF64
 
+__all__ = ["Accuracy", "compare", "compare_folders", "map_agreement", "raw_roundtrip"]
+
 if TYPE_CHECKING:
     from realim.sim.recording import RawConfig
     from realim.sim.synth import SynthConfig

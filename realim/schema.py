@@ -7,6 +7,8 @@ from typing import Any
 
 import jsonschema
 
+__all__ = ["first_schema_error", "load_schema", "schema_errors"]
+
 
 @cache
 def load_schema(name: str) -> dict[str, Any]:

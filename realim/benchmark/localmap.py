@@ -15,6 +15,17 @@ from realim.format.maps import OccupancyGrid
 from realim.format.sequence import PointCloud
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
 
+__all__ = [
+    "REDUCE_M",
+    "ObstaclePoints",
+    "cell_centers_actor",
+    "local_maps_from_cloud",
+    "local_maps_from_grid",
+    "obstacle_points",
+    "partial_map",
+    "unknown_map",
+]
+
 # The cloud is first reduced to one point per occupied voxel of this edge: occupancy at the local map's
 # 0.2 m cells is unchanged by it, and each window then bins a few thousand points instead of tens of thousands.
 REDUCE_M: Final = 0.05

@@ -10,6 +10,8 @@ from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import ROOT
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat
 
+__all__ = ["best_of_k", "bootstrap_ci", "collides", "densify_path", "horizon_errors", "path_errors", "pose_errors"]
+
 
 def path_errors(pred: NDArrayFloat, gt: NDArrayFloat, dims: int = 2) -> NDArrayF64:
     """Root position error per window and frame.

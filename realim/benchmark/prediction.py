@@ -22,6 +22,16 @@ from realim.io import atomic_file, read_npz, write_npz
 from realim.schema import first_schema_error
 from realim.typing import NDArrayF32, NDArrayStr
 
+__all__ = [
+    "KNOWN_ARRAYS",
+    "MAX_FILE_BYTES",
+    "PROB_TOL",
+    "Prediction",
+    "make_metadata",
+    "read_prediction",
+    "write_prediction",
+]
+
 MAX_FILE_BYTES: Final = 2 << 30  # 2 GiB: far above any real test split, far below what would exhaust memory
 PROB_TOL: Final = 1e-3
 KNOWN_ARRAYS: Final = frozenset({"window_id", "joints", "samples", "prob", "metadata"})

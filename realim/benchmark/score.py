@@ -16,6 +16,23 @@ from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import ROOT
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt
 
+__all__ = [
+    "MM",
+    "CollisionRate",
+    "GroupScore",
+    "HorizonCI",
+    "HorizonMM",
+    "Intervals",
+    "MinK",
+    "ScoreRecord",
+    "Scorer",
+    "Truth",
+    "format_table",
+    "load_truth",
+    "score_file",
+    "score_prediction",
+]
+
 MM = 1000.0
 
 # Horizon label ("0.5s", ..., "mean3s") -> error in mm; None where no window has a value.

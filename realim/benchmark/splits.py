@@ -12,6 +12,8 @@ import numpy as np
 from realim.errors import ProtocolError
 from realim.format.dataset import Split
 
+__all__ = ["AUTHORS_TEST", "AUTHORS_TRAIN", "authors_realim", "by_sequence", "cross_building"]
+
 # The authors' Real-IM split (iros2024_poseForecasting), by sequence name; their folders carry a "_raw" suffix.
 AUTHORS_TRAIN = ("kl_f2_seq1", "kl_f4_seq2", "me_f2_seq2", "op_seq3")
 AUTHORS_TEST = ("me_f2_seq1",)

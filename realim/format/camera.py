@@ -7,6 +7,8 @@ import numpy as np
 
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat
 
+__all__ = ["MountedCamera", "PinholeCamera"]
+
 
 @dataclass(frozen=True)
 class PinholeCamera:

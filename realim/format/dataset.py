@@ -12,6 +12,19 @@ from realim.format.sequence import MANIFEST, Sequence, SequenceReader, write_seq
 from realim.io import atomic_dir, read_json, sha256_file, write_json
 from realim.schema import first_schema_error
 
+__all__ = [
+    "DATASET_FILE",
+    "DATASET_FORMAT",
+    "FORMAT_VERSION",
+    "SPLITS_DIR",
+    "SPLIT_FORMAT",
+    "DatasetBuilder",
+    "DatasetReader",
+    "Split",
+    "dataset_writer",
+    "open_dataset",
+]
+
 DATASET_FORMAT: Final = "realim-dataset"
 SPLIT_FORMAT: Final = "realim-split"
 FORMAT_VERSION: Final = 1

@@ -9,6 +9,8 @@ from realim.format.dataset import DATASET_FILE, open_dataset
 from realim.format.sequence import SequenceReader
 from realim.typing import NDArrayFloat
 
+__all__ = ["SPEED_WINDOW_S", "SequenceSummary", "format_summaries", "summaries_json", "summarize", "summarize_sequence"]
+
 SPEED_WINDOW_S = 0.2  # speeds from displacements over this window, so 30 Hz jitter does not inflate them
 
 

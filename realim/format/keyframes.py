@@ -16,6 +16,17 @@ import numpy as np
 from realim.errors import FormatError
 from realim.typing import NDArrayF64, NDArrayI64, NDArrayU8
 
+__all__ = [
+    "JPEG_MAGIC",
+    "KEYFRAMES_DIR",
+    "Camera",
+    "Keyframe",
+    "KeyframeSet",
+    "find_keyframes",
+    "parse_stamp_ns",
+    "read_jpeg",
+]
+
 KEYFRAMES_DIR: Final = "keyframes"
 _NAME: Final = re.compile(r"^(?P<stamp>[^_]+)_(?P<camera>front|rear)\.jpe?g$", re.IGNORECASE)
 _NS_DIGITS: Final = 16  # an integer stamp this long is nanoseconds (seconds since 1970 have 10 digits)

@@ -12,6 +12,22 @@ import yaml
 from realim.errors import FormatError
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat, NDArrayI8, NDArrayInt
 
+__all__ = [
+    "FREE",
+    "FREE_THRESH",
+    "OCCUPIED",
+    "OCCUPIED_THRESH",
+    "PGM_FREE",
+    "PGM_OCCUPIED",
+    "PGM_UNKNOWN",
+    "UNKNOWN",
+    "OccupancyGrid",
+    "read_map",
+    "read_map_yaml",
+    "read_pgm",
+    "write_map",
+]
+
 FREE: Final = 0
 OCCUPIED: Final = 100
 UNKNOWN: Final = -1

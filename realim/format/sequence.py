@@ -17,6 +17,33 @@ from realim.format.skeleton import JOINT_NAMES, LAYOUT_NAME, NUM_JOINTS, ROOT
 from realim.io import atomic_dir, read_json, read_npz, sha256_file, write_json, write_npz
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayU8
 
+__all__ = [
+    "CLOUD_FILE",
+    "DATA_FILES",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "HUMAN_FILE",
+    "MANIFEST",
+    "MAP_PGM",
+    "MAP_YAML",
+    "ROBOT_FILE",
+    "HumanTrack",
+    "PointCloud",
+    "PoseSource",
+    "RobotTrack",
+    "Sequence",
+    "SequenceMeta",
+    "SequenceReader",
+    "Style",
+    "array_descriptions",
+    "manifest_of",
+    "read_cloud",
+    "read_sequence",
+    "write_cloud",
+    "write_sequence",
+    "write_sequence_files",
+]
+
 FORMAT_NAME: Final = "realim-sequence"
 FORMAT_VERSION: Final = 1
 MANIFEST: Final = "sequence.json"

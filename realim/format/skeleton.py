@@ -7,6 +7,18 @@ import numpy as np
 
 from realim.typing import NDArrayFloat
 
+__all__ = [
+    "DRAW_BONES",
+    "JOINT_NAMES",
+    "LAYOUT_NAME",
+    "NUM_JOINTS",
+    "RIGID_BONES",
+    "ROOT",
+    "Joint",
+    "bone_lengths",
+    "hip_center",
+]
+
 
 @unique
 class Joint(IntEnum):

@@ -17,6 +17,17 @@ from realim.format.dataset import DatasetReader
 from realim.format.skeleton import ROOT
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
 
+__all__ = [
+    "Baseline",
+    "KalmanParams",
+    "carry_pose",
+    "constant_velocity",
+    "kalman",
+    "predict_baseline",
+    "tune_kalman",
+    "zero_velocity",
+]
+
 
 @unique
 class Baseline(StrEnum):

@@ -27,6 +27,20 @@ from realim.io import sha256_file
 from realim.models.config import ModelConfig, ModelKind, config_from_json
 from realim.models.network import Forecaster, InputSpec, count_parameters
 
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "FORMAT_VERSION",
+    "REFERENCE_WEIGHTS",
+    "Checkpoint",
+    "build_model",
+    "data_record",
+    "load_checkpoint",
+    "parameter_count",
+    "protocol_record",
+    "reference_checkpoint",
+    "save_checkpoint",
+]
+
 CHECKPOINT_FORMAT: Final = "realim-checkpoint"
 FORMAT_VERSION: Final = 1
 REFERENCE_WEIGHTS: Final = "pathnet-gru-compact.pt"

@@ -14,6 +14,22 @@ from realim.benchmark.inputs import MapVariant
 from realim.errors import FormatError, ModelError
 from realim.io import read_shipped_or_file, shipped_names
 
+__all__ = [
+    "CONFIG_FORMAT",
+    "DEFAULT_CONFIG",
+    "FORMAT_VERSION",
+    "LossWeights",
+    "ModelConfig",
+    "ModelKind",
+    "PathNetConfig",
+    "PoseNetConfig",
+    "TrainConfig",
+    "TransformerConfig",
+    "builtin_configs",
+    "config_from_json",
+    "load_config",
+]
+
 CONFIG_FORMAT: Final = "realim-model-config"
 FORMAT_VERSION: Final = 1
 DEFAULT_CONFIG: Final = "compact"

@@ -17,6 +17,8 @@ from realim.benchmark.windows import actor_yaw
 from realim.format.skeleton import ROOT
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat
 
+__all__ = ["near_places", "subset", "turn_angle_deg", "turning_windows"]
+
 
 def turn_angle_deg(history_map: NDArrayFloat, future_map: NDArrayFloat, protocol: Protocol) -> NDArrayF64:
     """Heading change from the history to the end of the future, degrees in [0, 180].

@@ -5,6 +5,8 @@ from torch import Tensor
 
 from realim.format.skeleton import ROOT
 
+__all__ = ["place_on_path", "root_relative"]
+
 
 def root_relative(joints: Tensor) -> Tensor:
     """Joints minus their frame's root; missing (NaN) joints become 0, so networks can read them.

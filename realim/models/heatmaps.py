@@ -15,6 +15,8 @@ from torch import Tensor
 from realim.benchmark.protocol import LocalMapSpec
 from realim.errors import ModelError
 
+__all__ = ["MapGeometry", "binary_heatmaps", "cell_coordinates", "gaussian_heatmaps", "soft_argmax"]
+
 
 @dataclass(frozen=True)
 class MapGeometry:

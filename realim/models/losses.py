@@ -14,6 +14,8 @@ from torch.nn import functional as F  # noqa: N812
 
 from realim.models.config import LossWeights
 
+__all__ = ["collision_loss", "final_position_loss", "heatmap_loss", "pose_loss", "trajectory_loss", "weighted_sum"]
+
 
 def trajectory_loss(path_xy: Tensor, true_xy: Tensor) -> Tensor:
     """L_traj: MSE over every frame and coordinate of (B, F, 2) paths, metres^2."""

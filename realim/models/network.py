@@ -18,6 +18,8 @@ from realim.models.pathnet import PathNet
 from realim.models.posenet import PoseNet
 from realim.models.transformer import PoseTransformer
 
+__all__ = ["Forecast", "Forecaster", "InputSpec", "count_parameters"]
+
 
 @dataclass(frozen=True)
 class InputSpec:

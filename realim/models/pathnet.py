@@ -16,6 +16,8 @@ from realim.errors import ModelError
 from realim.models.config import PathNetConfig
 from realim.models.heatmaps import MapGeometry, gaussian_heatmaps, soft_argmax
 
+__all__ = ["LEVELS", "PathNet", "conv_block"]
+
 LEVELS = 3  # pooling steps: 40 -> 20 -> 10 -> 5
 
 

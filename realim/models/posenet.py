@@ -13,6 +13,8 @@ from realim.format.skeleton import ROOT
 from realim.models.config import PoseNetConfig
 from realim.models.frames import root_relative
 
+__all__ = ["PoseNet"]
+
 
 class PoseNet(nn.Module):
     """GRU encoder over the history, GRU-cell decoder along the path.

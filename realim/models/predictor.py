@@ -18,6 +18,8 @@ from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint, p
 from realim.models.network import Forecaster
 from realim.typing import NDArrayF32
 
+__all__ = ["forecast", "input_protocol", "predict_checkpoint"]
+
 _WINDOW_RULES = ("rate_hz", "history", "future", "stride", "max_interpolated_s")
 
 

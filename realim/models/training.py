@@ -38,6 +38,8 @@ from realim.models.losses import (
 )
 from realim.models.network import Forecaster, InputSpec
 
+__all__ = ["EVAL_BATCH", "TrainRequest", "WindowTensors", "evaluate", "loss_terms", "resolve_device", "train_model"]
+
 EVAL_BATCH = 512
 
 

@@ -14,6 +14,8 @@ from realim.format.skeleton import ROOT
 from realim.models.config import TransformerConfig
 from realim.models.frames import root_relative
 
+__all__ = ["PoseTransformer"]
+
 
 class PoseTransformer(nn.Module):
     """Transformer encoder over history tokens and future query tokens.

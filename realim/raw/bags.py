@@ -26,6 +26,8 @@ from typing import IO, Any, Final, NamedTuple, Self
 from realim.errors import ConvertError
 from realim.raw.rosmsgs import TFMESSAGE, RosVersion, normalize_msgtype, typestore_from_definitions
 
+__all__ = ["REORDER_WINDOW_S", "BagKind", "Message", "Recording", "TopicInfo", "classify"]
+
 REORDER_WINDOW_S: Final = 1.0
 _MAGIC: Final = b"#ROSBAG V2.0\n"
 _OP_MSG, _OP_BAG, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONN = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07

@@ -16,6 +16,8 @@ from realim.raw.bags import Recording, classify
 from realim.raw.rtabmap.reader import RtabmapDatabase
 from realim.raw.rtabmap.writer import LinkType
 
+__all__ = ["format_inspection", "inspect_bag", "inspect_database", "inspect_path"]
+
 
 def _size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir() else path.stat().st_size

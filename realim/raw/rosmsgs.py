@@ -17,6 +17,22 @@ from realim.errors import ConvertError
 from realim.format.camera import PinholeCamera
 from realim.geometry import se3
 
+__all__ = [
+    "COCO_KEYPOINTS",
+    "KEYPOINTS_MSG",
+    "KEYPOINTS_TYPE",
+    "TFMESSAGE",
+    "TFMESSAGE_MSG",
+    "RosVersion",
+    "camera_from_info",
+    "field",
+    "normalize_msgtype",
+    "stamp_ns",
+    "transforms_from_quaternions",
+    "typestore",
+    "typestore_from_definitions",
+]
+
 TFMESSAGE: Final = "tf2_msgs/msg/TFMessage"
 TFMESSAGE_MSG: Final = "geometry_msgs/TransformStamped[] transforms\n"
 

@@ -3,3 +3,18 @@
 Importing this package does not import viser; `realim.viewer.app` (the live viewer) and
 `realim.viewer.export` (static scenes) do.
 """
+
+__all__ = [
+    "app",
+    "browser",
+    "export",
+    "forecasts",
+    "nodes",
+    "palette",
+    "panel",
+    "probe",
+    "scene",
+    "server",
+    "source",
+    "timeline",
+]

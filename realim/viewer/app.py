@@ -26,6 +26,18 @@ from realim.viewer.server import server_url, start_server, stop_server
 from realim.viewer.source import MAX_POINTS, SequenceView, Source, load_view, open_source
 from realim.viewer.timeline import parse_speed
 
+__all__ = [
+    "PLAY_TICK_S",
+    "Inputs",
+    "KeyframeGui",
+    "ViewerApp",
+    "ViewerConfig",
+    "assign",
+    "check_inputs",
+    "open_viewer",
+    "run_viewer",
+]
+
 PLAY_TICK_S: Final = 1.0 / 30.0  # playback redraws at most this often
 
 KeyframeGui = tuple[viser.GuiFolderHandle, dict[Camera, viser.GuiImageHandle]]

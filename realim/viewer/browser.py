@@ -28,6 +28,8 @@ from websockets.sync.connection import Connection
 
 from realim.errors import ViewerError
 
+__all__ = ["CHROMIUM", "Page", "chromium", "chromium_available"]
+
 CHROMIUM: Final = "/usr/bin/chromium"
 # Switch off everything that would talk to the network or pop up on a first run.
 _QUIET_FLAGS: Final = (

@@ -22,6 +22,8 @@ from realim.viewer.nodes import SequenceNodes
 from realim.viewer.server import start_server, stop_server
 from realim.viewer.source import load_view
 
+__all__ = ["EXPORT_RATE_HZ", "SUFFIXES", "export_scene", "overview_camera"]
+
 EXPORT_RATE_HZ: Final = 10.0
 SUFFIXES: Final = (".html", ".viser")
 

@@ -18,6 +18,8 @@ from realim.benchmark.score import MM, load_truth
 from realim.format.dataset import DatasetReader
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayStr
 
+__all__ = ["ForecastFile", "Forecasts", "Metric", "horizon_table", "load_forecasts", "rank_windows"]
+
 
 @unique
 class Metric(StrEnum):

@@ -40,6 +40,18 @@ from realim.viewer.scene import (
 )
 from realim.viewer.source import SequenceView
 
+__all__ = [
+    "FLOOR_OFFSET_M",
+    "FRUSTUM_SCALE_M",
+    "PATH_STEP_M",
+    "ROOT_NODE",
+    "ColorMode",
+    "ForecastNodes",
+    "Layer",
+    "SequenceNodes",
+    "skeleton_frames",
+]
+
 ROOT_NODE = "/map"
 PATH_STEP_M = 0.05  # trajectories keep a point every 5 cm of path
 FLOOR_OFFSET_M = 0.02  # the ground texture lies this far under z = 0, so floor points stay visible on top

@@ -6,6 +6,27 @@ import numpy as np
 
 from realim.typing import NDArrayFloat, NDArrayI8, NDArrayU8
 
+__all__ = [
+    "FREE_SHADE",
+    "FRONT_CAMERA_RGB",
+    "HISTORY_RGB",
+    "OCCUPIED_SHADE",
+    "PERSON_JOINT_RGB",
+    "PERSON_PATH_RGB",
+    "PERSON_RGB",
+    "PREDICTION_NAMES",
+    "PREDICTION_RGBS",
+    "REAR_CAMERA_RGB",
+    "RGB",
+    "ROBOT_RGB",
+    "TRUTH_RGB",
+    "UNKNOWN_SHADE",
+    "height_colors",
+    "occupancy_shades",
+    "prediction_name",
+    "prediction_rgb",
+]
+
 RGB = tuple[int, int, int]
 
 # The paper's figures: observed history green, prediction red, ground truth blue.

@@ -12,6 +12,19 @@ from realim.viewer.nodes import ColorMode, Layer
 from realim.viewer.source import SequenceView
 from realim.viewer.timeline import SPEEDS
 
+__all__ = [
+    "NO_WINDOW",
+    "Jump",
+    "Panel",
+    "Step",
+    "WindowPanel",
+    "build_panel",
+    "info_markdown",
+    "parse_sort",
+    "sort_options",
+    "window_option",
+]
+
 NO_WINDOW = "(no windows of the set in this sequence)"
 
 

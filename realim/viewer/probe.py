@@ -16,6 +16,8 @@ import viser
 import zstandard
 from websockets.sync.client import ClientConnection, connect
 
+__all__ = ["Frame", "Probe", "Recording", "decode_frame", "decode_recording", "gui_uuid", "node_updates", "nodes_added"]
+
 
 @dataclass(frozen=True)
 class Frame:

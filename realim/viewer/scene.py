@@ -16,6 +16,21 @@ from realim.format.skeleton import DRAW_BONES, ROOT
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayU8
 from realim.viewer.palette import occupancy_shades
 
+__all__ = [
+    "MAX_TEXTURE_PX",
+    "GroundTexture",
+    "bone_segments",
+    "decimate_path",
+    "fill_missing",
+    "forecast_segments",
+    "frustum_fov_aspect",
+    "ground_texture",
+    "polyline_segments",
+    "scene_origin",
+    "viewpoint",
+    "wxyz_position",
+]
+
 MAX_TEXTURE_PX: Final = 4096  # WebGL guarantees less, but every desktop GPU and SwiftShader take 4096
 _BONE_A: Final = np.array([a for a, _ in DRAW_BONES])
 _BONE_B: Final = np.array([b for _, b in DRAW_BONES])

@@ -5,6 +5,8 @@ import io
 
 import viser
 
+__all__ = ["server_url", "start_server", "stop_server"]
+
 
 def start_server(host: str, port: int) -> viser.ViserServer:
     """A viser server on `host`; a busy `port` makes viser try the next ones (read the bound one from the URL).

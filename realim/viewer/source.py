@@ -18,6 +18,8 @@ from realim.typing import NDArrayF32, NDArrayF64
 from realim.viewer.scene import scene_origin
 from realim.viewer.timeline import Timeline
 
+__all__ = ["MAX_POINTS", "SequenceView", "Source", "load_view", "open_source"]
+
 MAX_POINTS: Final = 3_000_000  # 15 bytes a point in one websocket message; viser caps messages at 50 MB
 
 

@@ -7,6 +7,8 @@ import numpy as np
 
 from realim.typing import NDArrayF64
 
+__all__ = ["SPEEDS", "Timeline", "parse_speed"]
+
 SPEEDS: Final = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
 
 

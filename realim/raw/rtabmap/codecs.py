@@ -22,6 +22,29 @@ import numpy as np
 from realim.errors import ConvertError
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayU8
 
+__all__ = [
+    "PNG_MAGIC",
+    "RVL_MAGIC",
+    "Calibration",
+    "CorruptBlobError",
+    "compress_data",
+    "compress_string",
+    "cv_type",
+    "decode_calibration",
+    "decode_depth",
+    "decode_image",
+    "decode_transform",
+    "decode_transforms",
+    "encode_calibration",
+    "encode_image",
+    "encode_png16",
+    "encode_transform",
+    "rvl_decode",
+    "rvl_encode",
+    "uncompress_data",
+    "uncompress_string",
+]
+
 CV_8U, CV_8S, CV_16U, CV_16S, CV_32S, CV_32F, CV_64F = range(7)
 _CV_DTYPES: Final = {
     CV_8U: "u1",

@@ -25,6 +25,8 @@ from realim.raw.rtabmap.codecs import (
 from realim.raw.rtabmap.schema import REQUIRED_COLUMNS, check_supported, parse_version
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayU8
 
+__all__ = ["Keyframe", "Links", "Nodes", "RtabmapDatabase"]
+
 
 @dataclass(frozen=True)
 class Nodes:

@@ -5,6 +5,16 @@ from typing import Final
 
 from realim.errors import ConvertError
 
+__all__ = [
+    "NEWER_THAN_SUPPORTED",
+    "OLDEST_SUPPORTED",
+    "REQUIRED_COLUMNS",
+    "RVL_DEFAULT_FROM",
+    "SCHEMA_0_20",
+    "check_supported",
+    "parse_version",
+]
+
 # Versions this reader understands: 0.17 added opt_ids/opt_poses; 0.22 changed the column set (depth_confidence).
 OLDEST_SUPPORTED: Final = (0, 17, 0)
 NEWER_THAN_SUPPORTED: Final = (0, 22, 0)

@@ -20,6 +20,8 @@ from realim.raw.rtabmap.codecs import compress_data, compress_string, encode_tra
 from realim.raw.rtabmap.schema import SCHEMA_0_20
 from realim.typing import NDArrayF64
 
+__all__ = ["LinkType", "NodeRecord", "RtabmapWriter"]
+
 
 @unique
 class LinkType(IntEnum):
