@@ -8,6 +8,7 @@ import json
 from dataclasses import dataclass
 from enum import StrEnum, unique
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from realim.benchmark.localmap import (
     partial_map,
     unknown_map,
 )
-from realim.benchmark.protocol import Protocol
+from realim.benchmark.protocol import MapSource, Protocol
 from realim.benchmark.windows import WindowIndex, actor_frames, split_index, to_actor
 from realim.format.dataset import DatasetReader
 from realim.io import atomic_file, write_npz
@@ -92,7 +93,7 @@ class WindowDataset:
         for s, seq_id in enumerate(self.index.sequence_ids):
             sel = slice(int(self.index.offsets[s]), int(self.index.offsets[s + 1]))
             reader = dataset.sequence(seq_id)
-            if spec.source == "cloud":
+            if spec.source is MapSource.CLOUD:
                 out[sel] = local_maps_from_cloud(obstacle_points(reader.cloud, spec), spec, self.T_map_actor[sel])
             else:
                 out[sel] = local_maps_from_grid(reader.grid, spec, self.T_map_actor[sel])
@@ -122,13 +123,31 @@ class WindowDataset:
         )
 
 
-def export_inputs(ds: WindowDataset, out: Path, *, dataset_meta: dict[str, str], split: str, set_name: str) -> int:
-    """Write every window's inputs, without futures, to an .npz; returns the window count.
+def export_inputs(
+    ds: WindowDataset,
+    out: Path,
+    *,
+    dataset_meta: dict[str, str],
+    split: str,
+    set_name: str,
+    indices: NDArrayInt | None = None,
+    windows: dict[str, Any] | None = None,
+) -> int:
+    """Write the inputs of the windows at `indices` (default: every window), without futures, to an .npz.
 
-    Arrays: window_id, history_map, history_actor, T_map_actor, local_map, interpolated, and `metadata` (JSON
-    text: protocol, its sha256, dataset, split, set, frames and units of each array).
+    Arrays: window_id, history_map, history_actor, T_map_actor, local_map, interpolated (of the history only:
+    the future's flags are withheld with it), and `metadata` (JSON text: protocol, its sha256, dataset, split,
+    set, which windows, frames and units of each array).
+
+    Args:
+        windows: the rule that chose `indices`, recorded in the metadata (default: the protocol's stride).
+
+    Returns:
+        The window count.
     """
-    b = ds.batch(np.arange(len(ds)), with_future=False)
+    idx = np.arange(len(ds)) if indices is None else np.asarray(indices, dtype=np.int64)
+    b = ds.batch(idx, with_future=False)
+    history_interpolated = np.any(ds.index.interpolated_frames(idx)[:, : ds.protocol.history], axis=-1)
     spec = ds.protocol.local_map
     meta = {
         "format": "realim-windows",
@@ -139,13 +158,14 @@ def export_inputs(ds: WindowDataset, out: Path, *, dataset_meta: dict[str, str],
         "split": split,
         "set": set_name,
         "futures": "withheld",
+        "windows": windows or {"rule": "stride", "stride": ds.protocol.stride},
         "arrays": {
             "history_map": "(W, H, 18, 3) float32, map frame, metres, coco17+hip_center",
             "history_actor": "(W, H, 18, 3) float32, actor frame (origin last history root, x heading, z up), m",
             "T_map_actor": "(W, 4, 4) float64, actor frame -> map",
             "local_map": f"(W, {spec.size}, {spec.size}) float32, row = actor y, column = actor x, "
             f"cell {spec.cell_m} m over +-{spec.extent_m} m, {spec.values}, unknown {spec.unknown_value}",
-            "interpolated": "(W,) bool, window holds interpolated frames",
+            "interpolated": "(W,) bool, the history holds interpolated frames",
         },
         "created_by": {"name": "realim", "version": __version__},
     }
@@ -158,8 +178,8 @@ def export_inputs(ds: WindowDataset, out: Path, *, dataset_meta: dict[str, str],
                 "history_actor": b.history_actor,
                 "T_map_actor": b.T_map_actor,
                 "local_map": b.local_map,
-                "interpolated": b.interpolated,
+                "interpolated": history_interpolated,
                 "metadata": np.array(json.dumps(meta)),
             },
         )
-    return len(ds)
+    return int(idx.size)

@@ -4,6 +4,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass
+from enum import StrEnum, unique
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,30 @@ class Horizon:
     frames: tuple[int, ...]
 
 
+@unique
+class MapSource(StrEnum):
+    """Where a local map's occupancy comes from."""
+
+    CLOUD = "cloud"  # occupied-voxel counts from the point cloud
+    GRID = "grid"  # the global 2D occupancy map
+
+
+@unique
+class MapValues(StrEnum):
+    """What a local map's cells hold."""
+
+    COUNTS = "counts"  # occupied voxels in the cell's column
+    BINARY = "binary"  # 1 where any voxel is occupied
+
+
+@unique
+class HeadingFallback(StrEnum):
+    """The actor frame's x axis when the root moved less than the minimum displacement."""
+
+    HIPS = "hips"  # the facing of the hip line
+    NONE = "none"  # keep the (short) displacement
+
+
 @dataclass(frozen=True)
 class LocalMapSpec:
     """The local occupancy map around the actor.
@@ -27,8 +52,8 @@ class LocalMapSpec:
     Attributes:
         size: cells per side.
         extent_m: half-width of the square, metres (the map covers [-extent, extent] in actor x and y).
-        source: "cloud" (occupied-voxel counts from the point cloud) or "grid" (the global 2D map).
-        values: "counts" (occupied voxels per column) or "binary".
+        source: where occupancy comes from.
+        values: what the cells hold.
         z_band_m: (low, high) band around the root height whose points count, metres.
         exclude_below_z_m: map-frame height under which points are floor, metres.
         voxel_m: height of the voxels stacked in each cell's column, metres (their width is the cell's).
@@ -37,12 +62,17 @@ class LocalMapSpec:
 
     size: int
     extent_m: float
-    source: str
-    values: str
+    source: MapSource
+    values: MapValues
     z_band_m: tuple[float, float]
     exclude_below_z_m: float
     voxel_m: float
     unknown_value: float
+
+    def __post_init__(self) -> None:
+        # records read back from checkpoints and JSON carry the plain strings
+        object.__setattr__(self, "source", MapSource(self.source))
+        object.__setattr__(self, "values", MapValues(self.values))
 
     @property
     def cell_m(self) -> float:
@@ -58,12 +88,34 @@ class HeadingSpec:
     from_frame: int
     to_frame: int
     min_displacement_m: float
-    fallback: str
+    fallback: HeadingFallback
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fallback", HeadingFallback(self.fallback))
+
+
+@dataclass(frozen=True)
+class HiddenSpec:
+    """Which windows a hidden-test phase scores and serves (protocol field `hidden`; docs/protocol.md).
+
+    A hidden phase keeps a window only if the first source sample its history depends on comes more than
+    `guard_s` after the last source sample of every earlier kept window's future (of the same actor), so no
+    served history holds, or brackets closely, a scored future (realim.benchmark.hidden).
+
+    Attributes:
+        guard_s: least time between a scored future's last source sample and the next served history's first,
+            seconds.
+    """
+
+    guard_s: float
 
 
 @dataclass(frozen=True)
 class Protocol:
-    """A benchmark protocol, loaded from a protocol file and checked against schemas/protocol.schema.json."""
+    """A benchmark protocol, loaded from a protocol file and checked against schemas/protocol.schema.json.
+
+    `hidden` is None when the file defines no hidden-phase rule (such a protocol cannot run a hidden phase).
+    """
 
     name: str
     description: str
@@ -79,6 +131,7 @@ class Protocol:
     path_dims: int
     errors: tuple[str, ...]
     sha256: str
+    hidden: HiddenSpec | None = None
 
     @property
     def window(self) -> int:
@@ -142,13 +195,13 @@ def protocol_from_json(doc: Any, where: str = "protocol") -> Protocol:
             from_frame=int(h["from_frame"]),
             to_frame=int(h["to_frame"]),
             min_displacement_m=float(h.get("min_displacement_m", 0.0)),
-            fallback=h.get("fallback", "hips"),
+            fallback=HeadingFallback(h.get("fallback", "hips")),
         ),
         local_map=LocalMapSpec(
             size=int(lm["size"]),
             extent_m=float(lm["extent_m"]),
-            source=lm["source"],
-            values=lm.get("values", "counts"),
+            source=MapSource(lm["source"]),
+            values=MapValues(lm.get("values", "counts")),
             z_band_m=(float(band[0]), float(band[1])),
             exclude_below_z_m=float(lm.get("exclude_below_z_m", 0.2)),
             voxel_m=float(lm.get("voxel_m", 0.2)),
@@ -159,6 +212,7 @@ def protocol_from_json(doc: Any, where: str = "protocol") -> Protocol:
         path_dims=int(doc["path_dims"]),
         errors=tuple(doc["errors"]),
         sha256=hashlib.sha256(canonical).hexdigest(),
+        hidden=HiddenSpec(guard_s=float(doc["hidden"]["guard_s"])) if "hidden" in doc else None,
     )
 
 

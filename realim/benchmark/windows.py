@@ -9,7 +9,7 @@ from typing import Final
 import numpy as np
 
 from realim import __version__
-from realim.benchmark.protocol import Protocol
+from realim.benchmark.protocol import HeadingFallback, Protocol
 from realim.errors import FormatError, ProtocolError
 from realim.format.dataset import DatasetReader
 from realim.format.sequence import HUMAN_FILE, HumanTrack, SequenceReader
@@ -31,12 +31,16 @@ class ResampledTrack:
         joints_map: (F, 18, 3) float32 joints in `map`, metres; NaN where unknown.
         valid: (F,) True where the root is known (observed, or bridged across a gap no longer than allowed).
         interpolated: (F,) True where the frame bridges a gap or uses frames the converter filled in.
+        support_s: (F, 2) float64 first and last stamp, seconds since the epoch, of the observed source frames
+            each grid frame's value depends on: the one or two source frames it is interpolated from, widened
+            across frames the converter filled in to the observed frames those were filled from.
     """
 
     t: NDArrayF64
     joints_map: NDArrayF32
     valid: NDArrayBool
     interpolated: NDArrayBool
+    support_s: NDArrayF64
 
 
 def resample_track(human: HumanTrack, rate_hz: float, max_interpolated_s: float) -> ResampledTrack:
@@ -66,7 +70,28 @@ def resample_track(human: HumanTrack, rate_hz: float, max_interpolated_s: float)
         human.interpolated[i],
         np.where(exact_b, human.interpolated[i + 1], human.interpolated[i] | human.interpolated[i + 1]),
     )
-    return ResampledTrack(t=t, joints_map=joints.astype(np.float32), valid=valid, interpolated=bridged | filled)
+    return ResampledTrack(
+        t=t,
+        joints_map=joints.astype(np.float32),
+        valid=valid,
+        interpolated=bridged | filled,
+        support_s=_support(human, i, exact_a, exact_b),
+    )
+
+
+def _support(human: HumanTrack, i: NDArrayInt, exact_a: NDArrayBool, exact_b: NDArrayBool) -> NDArrayF64:
+    """(F, 2) first and last observed source stamps each grid frame depends on (see ResampledTrack.support_s).
+
+    A frame the converter filled in is a blend of the observed frames around it, so the support reaches
+    through runs of filled frames to the nearest observed frame on each side (the track's end if none).
+    """
+    t_src, observed = human.t, ~human.interpolated
+    n = t_src.size
+    last_obs = np.maximum.accumulate(np.where(observed, np.arange(n), 0))
+    next_obs = np.minimum.accumulate(np.where(observed, np.arange(n), n - 1)[::-1])[::-1]
+    lo_src = np.where(exact_b, i + 1, i)
+    hi_src = np.where(exact_a, i, i + 1)
+    return np.stack([t_src[last_obs[lo_src]], t_src[next_obs[hi_src]]], axis=-1)
 
 
 def window_starts(valid: NDArrayBool, length: int, stride: int) -> NDArrayInt:
@@ -96,7 +121,7 @@ def actor_yaw(history_map: NDArrayFloat, protocol: Protocol) -> NDArrayF64:
     hips = (history_map[:, -1, Joint.LEFT_HIP, :2] - history_map[:, -1, Joint.RIGHT_HIP, :2]).astype(np.float64)
     facing = np.stack([hips[:, 1], -hips[:, 0]], axis=-1)
     use_hips = np.linalg.norm(d, axis=-1) < max(spec.min_displacement_m, 1e-9)
-    if spec.fallback == "hips":
+    if spec.fallback is HeadingFallback.HIPS:
         hips_ok = np.isfinite(facing).all(-1) & (np.linalg.norm(np.nan_to_num(facing), axis=-1) > 1e-6)
         d = np.where((use_hips & hips_ok)[:, None], facing, d)
         use_hips &= ~hips_ok
@@ -149,7 +174,13 @@ def load_resampled(reader: SequenceReader, protocol: Protocol, *, cache: bool = 
     if cache and path.is_file():
         try:
             a = read_npz(path)
-            return ResampledTrack(t=a["t"], joints_map=a["joints"], valid=a["valid"], interpolated=a["interpolated"])
+            return ResampledTrack(
+                t=a["t"],
+                joints_map=a["joints"],
+                valid=a["valid"],
+                interpolated=a["interpolated"],
+                support_s=a["support_s"],
+            )
         except (FormatError, KeyError, ValueError):  # a damaged cache entry is rebuilt, never trusted
             path.unlink(missing_ok=True)
     track = resample_track(reader.human, protocol.rate_hz, protocol.max_interpolated_s)
@@ -158,7 +189,13 @@ def load_resampled(reader: SequenceReader, protocol: Protocol, *, cache: bool = 
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         write_npz(
             tmp,
-            {"t": track.t, "joints": track.joints_map, "valid": track.valid, "interpolated": track.interpolated},
+            {
+                "t": track.t,
+                "joints": track.joints_map,
+                "valid": track.valid,
+                "interpolated": track.interpolated,
+                "support_s": track.support_s,
+            },
             compress=False,
         )
         tmp.replace(path)
@@ -207,22 +244,58 @@ class WindowIndex:
         seq, start = self.locate(idx)
         span = np.arange(self.protocol.window)
         out = np.empty((idx.size, self.protocol.window, NUM_JOINTS, 3), dtype=np.float32)
-        flags = np.zeros(idx.size, dtype=bool)
         for s in np.unique(seq):
             sel = np.flatnonzero(seq == s)
-            frames = start[sel, None] + span
-            out[sel] = self.tracks[s].joints_map[frames]
-            flags[sel] = self.tracks[s].interpolated[frames].any(-1)
-        return out, flags
+            out[sel] = self.tracks[s].joints_map[start[sel, None] + span]
+        return out, np.any(self.interpolated_frames(idx), axis=-1)
+
+    def interpolated_frames(self, indices: NDArrayInt | None = None) -> NDArrayBool:
+        """(W, window) True where a frame of the window (history, then future) is interpolated."""
+        idx = np.arange(len(self)) if indices is None else np.asarray(indices)
+        seq, start = self.locate(idx)
+        flags = np.zeros((idx.size, self.protocol.window), dtype=bool)
+        for s in np.unique(seq):
+            sel = np.flatnonzero(seq == s)
+            flags[sel] = self.tracks[s].interpolated[start[sel, None] + np.arange(self.protocol.window)]
+        return flags
+
+    def subset(self, keep: NDArrayBool) -> "WindowIndex":
+        """The windows where `keep` ((W,) bool, in index order) is True; sequences left without one are dropped.
+
+        Raises:
+            ValueError: `keep` does not have one entry per window.
+        """
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (len(self),):
+            msg = f"subset mask has shape {keep.shape}, the index has {len(self)} windows"
+            raise ValueError(msg)
+        parts = [keep[self.offsets[s] : self.offsets[s + 1]] for s in range(len(self.sequence_ids))]
+        kept = [s for s, part in enumerate(parts) if part.any()]
+        starts = tuple(self.starts[s][parts[s]] for s in kept)
+        return WindowIndex(
+            protocol=self.protocol,
+            sequence_ids=tuple(self.sequence_ids[s] for s in kept),
+            tracks=tuple(self.tracks[s] for s in kept),
+            starts=starts,
+            offsets=_offsets(starts),
+        )
+
+
+def _offsets(starts: tuple[NDArrayInt, ...]) -> NDArrayInt:
+    """(S + 1,) cumulative window counts of per-sequence window starts."""
+    return np.concatenate([[0], np.cumsum([s.size for s in starts])]).astype(np.int64)
 
 
 def build_index(readers: list[SequenceReader], protocol: Protocol, *, cache: bool = True) -> WindowIndex:
     """The window index of a list of sequences under a protocol."""
     tracks = tuple(load_resampled(r, protocol, cache=cache) for r in readers)
     starts = tuple(window_starts(tr.valid, protocol.window, protocol.stride) for tr in tracks)
-    offsets = np.concatenate([[0], np.cumsum([s.size for s in starts])]).astype(np.int64)
     return WindowIndex(
-        protocol=protocol, sequence_ids=tuple(r.id for r in readers), tracks=tracks, starts=starts, offsets=offsets
+        protocol=protocol,
+        sequence_ids=tuple(r.id for r in readers),
+        tracks=tracks,
+        starts=starts,
+        offsets=_offsets(starts),
     )
 
 

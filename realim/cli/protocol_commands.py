@@ -105,26 +105,42 @@ def splits_make(
 @set_option
 @protocol_option
 @map_option("Local map variant (the paper's ablations).", default="full")
+@click.option(
+    "--hidden",
+    is_flag=True,
+    help="Only the windows a hidden-test phase scores (the protocol's `hidden` rule): no served history holds "
+    "or closely brackets a scored future.",
+)
 @click.option("-o", "--out", type=new_path, required=True, help="Output .npz (never overwritten).")
-def windows(dataset_path: Path, split: str, set_name: str, protocol: str, map_variant: str, out: Path) -> None:
+def windows(
+    dataset_path: Path, split: str, set_name: str, protocol: str, map_variant: str, hidden: bool, out: Path
+) -> None:
     """Export the model inputs of a set's windows WITHOUT their futures (for a hidden-test benchmark).
 
-    Writes window ids, histories in the map and actor frames, actor transforms and local maps.
+    Writes window ids, histories in the map and actor frames, actor transforms and local maps. Stride-1
+    windows overlap, so a later window's history holds an earlier one's future: serve a hidden test set
+    with --hidden.
 
     \b
     Example:
         realim windows --dataset realim-demo/sim-im --split default --set test -o test-inputs.npz
+        realim windows --dataset realim-demo/sim-im --set test --hidden -o hidden-inputs.npz
     """
+    from realim.benchmark.hidden import dataset_record, export_hidden_inputs
     from realim.benchmark.inputs import MapVariant, WindowDataset, export_inputs
     from realim.benchmark.protocol import load_protocol
     from realim.format.dataset import open_dataset
 
     proto = load_protocol(protocol)
     ds = open_dataset(dataset_path)
-    wds = WindowDataset(ds, split, set_name, proto, map_variant=MapVariant(map_variant))
-    meta = {"name": ds.name, "version": str(ds.manifest.get("version", ""))}
-    n = export_inputs(wds, out, dataset_meta=meta, split=split, set_name=set_name)
-    click.echo(f"wrote {out}: {n} windows of {split}/{set_name} under {proto.name}, futures withheld")
+    variant = MapVariant(map_variant)
+    if hidden:
+        n = export_hidden_inputs(ds, split, set_name, proto, out, map_variant=variant)
+    else:
+        wds = WindowDataset(ds, split, set_name, proto, map_variant=variant)
+        n = export_inputs(wds, out, dataset_meta=dataset_record(ds), split=split, set_name=set_name)
+    kind = "hidden-phase windows" if hidden else "windows"
+    click.echo(f"wrote {out}: {n} {kind} of {split}/{set_name} under {proto.name}, futures withheld")
 
 
 @click.command()
