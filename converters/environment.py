@@ -10,6 +10,7 @@ rtabmap's own (Admin.opt_map) when the database has it, else rasterised from the
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Final
 
 import numpy as np
@@ -20,6 +21,13 @@ from realim.format.sequence import PointCloud
 from realim.raw.rtabmap.codecs import Calibration
 from realim.raw.rtabmap.grid import GridParams, backproject, grid_from_cells, height_classes
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayU8
+
+
+class MapSource(StrEnum):
+    """Where a converted sequence's occupancy map came from."""
+
+    OPT_MAP = "opt_map"  # rtabmap's own (Admin.opt_map, written on a clean shutdown)
+    CLOUD = "cloud"  # rasterised from the environment cloud (`map_from_cloud`)
 
 
 @dataclass(frozen=True)

@@ -7,12 +7,16 @@ around that reference, which drops background pixels at silhouette edges and the
 keypoint's viewing ray through the camera model (distortion removed) times that z-depth is the visible
 surface; the joint centre lies behind it along the ray by a typical half-depth of the body at that joint.
 
+`lift_person` is the whole lift of one track as a pure function over arrays: keypoints, the depth sampled
+around them, the camera models and the camera poses in `map` give the joints in `map`.
+
 In time, each joint is compared with its running median; joints that jump far from it are dropped, and a
 frame whose hip centre jumps is dropped whole. Gaps up to a limit are filled by linear interpolation and
 flagged.
 """
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -385,3 +389,73 @@ def fill_gaps(
         np.concatenate([conf, new_c])[order],
         flags[order],
     )
+
+
+@dataclass(frozen=True)
+class LiftedPerson:
+    """The joints of a track of keypoint frames, before any cleaning in time.
+
+    Attributes:
+        joints_map: (F, 18, 3) joint centres in `map`, metres, the hip centre appended; NaN where unknown.
+        hidden: (F, 17) keypoints hidden by another body segment (their depth was dropped).
+        moved: (F, 17) joints re-placed along their ray by a bone length.
+        no_depth_share: share of confident keypoints of observed frames whose window held no depth on the person.
+    """
+
+    joints_map: NDArrayF64
+    hidden: NDArrayBool
+    moved: NDArrayBool
+    no_depth_share: float
+
+
+def lift_person(
+    uv: NDArrayFloat,
+    conf: NDArrayF32,
+    windows: NDArrayF32,
+    observed: NDArrayBool,
+    camera_index: NDArrayInt,
+    cameras: Sequence[PinholeCamera],
+    T_map_optical: NDArrayF64,
+    p: LiftParams = LiftParams(),
+) -> LiftedPerson:
+    """Lift one person's keypoint frames to 3D joints in `map` (see the module docstring).
+
+    Depth per keypoint from its window (`surface_depth`), keypoints hidden by the body dropped
+    (`self_occluded`), rays through each frame's camera model times depth plus the joint's surface depth
+    (`lift_keypoints`), joints that disagree with the person's bone lengths re-placed (`refine_with_bones`),
+    then each frame's camera pose takes the joints into `map` and the hip centre is added.
+
+    Args:
+        uv: (F, 17, 2) keypoints, pixels, on consecutive frames of one person.
+        conf: (F, 17) keypoint confidences (below `p.min_conf`: no keypoint).
+        windows: (F, 17, P) depth around each keypoint, metres, 0 invalid (`depth_windows`); any values where
+            the frame is not observed.
+        observed: (F,) frames that have depth.
+        camera_index: (F,) index into `cameras` of each frame's camera model.
+        cameras: the camera models (intrinsics and distortion).
+        T_map_optical: (F, 4, 4) each frame's camera pose: optical frame -> `map`, metres.
+        p: settings.
+
+    Returns:
+        The joints in `map` and what the lift did to them.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    z = surface_depth(windows, p)
+    confident = (conf >= p.min_conf) & observed[:, None]
+    no_depth = float((confident & ~np.isfinite(z)).sum() / max(int(confident.sum()), 1))
+    z[~confident] = np.nan
+    joints_cam, rays = np.full((*z.shape, 3), np.nan), np.full((*z.shape, 3), np.nan)
+    hidden = np.zeros(z.shape, dtype=bool)
+    for c, cam in enumerate(cameras):
+        sel = camera_index == c
+        hidden[sel] = self_occluded(uv[sel], z[sel], conf[sel], 0.5 * (cam.fx + cam.fy))
+    occluder_m = np.where(hidden, z, np.nan)  # a hidden joint lies behind what covers it
+    z[hidden] = np.nan
+    for c, cam in enumerate(cameras):
+        sel = camera_index == c
+        joints_cam[sel], rays[sel] = lift_keypoints(uv[sel], z[sel], cam)
+    lengths = bone_lengths_of(joints_cam, conf)
+    have = np.where(observed[:, None], conf, 0.0)
+    joints_cam, moved = refine_with_bones(joints_cam, rays, have, lengths, p, occluder_m)
+    joints_map = np.einsum("nij,nkj->nki", T_map_optical[:, :3, :3], joints_cam) + T_map_optical[:, None, :3, 3]
+    return LiftedPerson(with_root(joints_map), hidden, moved, no_depth)

@@ -14,11 +14,11 @@ from raw_recordings import SEQ, converted, empty_bag, recording, rig_of
 from realim.converters.convert import (
     KEYFRAME_GAP_S,
     ConvertOptions,
-    _jpeg_of,
     convert_recording,
     find_recording,
     pick_keyframes,
 )
+from realim.converters.images import jpeg_of
 
 from realim.errors import ConvertError, OutputExistsError
 from realim.format.keyframes import Camera, find_keyframes, read_jpeg
@@ -141,14 +141,14 @@ def test_keyframe_jpeg_of_raw_and_compressed_colour() -> None:
     rgb[:, :16] = (255, 0, 0)  # left half red
     for encoding, pixels in (("rgb8", rgb), ("bgr8", rgb[..., ::-1])):
         msg = f.image(f.header(0, "cam"), np.ascontiguousarray(pixels), encoding)
-        jpeg = _jpeg_of(msg, Message("/c", "sensor_msgs/msg/Image", 0, 0, 0, b"", 0))
+        jpeg = jpeg_of(msg, Message("/c", "sensor_msgs/msg/Image", 0, 0, 0, b"", 0))
         bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
         assert bgr is not None and bgr.shape == (24, 32, 3)
         left, right = bgr[:, :12].reshape(-1, 3).mean(axis=0), bgr[:, 20:].reshape(-1, 3).mean(axis=0)
         assert np.allclose(left, (0, 0, 255), atol=10) and np.allclose(right, 0, atol=10)  # red stays on the left
     original = cv2.imencode(".jpg", rgb)[1].tobytes()
     msg = f.compressed_image(f.header(0, "cam"), "rgb8; jpeg compressed bgr8", original)
-    assert _jpeg_of(msg, Message("/c", "sensor_msgs/msg/CompressedImage", 0, 0, 0, b"", 0)) == original
+    assert jpeg_of(msg, Message("/c", "sensor_msgs/msg/CompressedImage", 0, 0, 0, b"", 0)) == original
 
 
 def test_keyframe_selection_is_spaced_and_capped() -> None:
