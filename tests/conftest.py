@@ -1,5 +1,6 @@
 """Shared fixtures: small Sim-IM datasets made by the project's own simulator."""
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,7 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 
 @pytest.fixture(autouse=True, scope="session")
-def _private_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+def _private_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """Keep the window cache of the test run out of the user's home."""
     mp = pytest.MonkeyPatch()
     mp.setenv("REALIM_CACHE", str(tmp_path_factory.mktemp("cache")))

@@ -55,7 +55,7 @@ def test_wrap_angle_range() -> None:
 
 def test_planar_pose_moves_origin() -> None:
     T = planar_pose(np.array([1.0]), np.array([2.0]), np.array([np.pi / 2]))
-    assert np.allclose(transform_points(T[0], [1.0, 0.0, 0.0]), [1.0, 3.0, 0.0])
+    assert np.allclose(transform_points(T[0], np.array([1.0, 0.0, 0.0])), [1.0, 3.0, 0.0])
 
 
 def test_rotation_error_flags_non_rotations() -> None:

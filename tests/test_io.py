@@ -16,10 +16,11 @@ from realim.io import (
     shipped_names,
     write_npz,
 )
+from realim.typing import NDArrayFloat
 
 
 def test_write_npz_is_byte_reproducible_and_numpy_readable(tmp_path: Path) -> None:
-    arrays = {"b": np.arange(10, dtype=np.float32), "a": np.eye(3)}
+    arrays: dict[str, NDArrayFloat] = {"b": np.arange(10, dtype=np.float32), "a": np.eye(3)}
     write_npz(tmp_path / "1.npz", arrays)
     write_npz(tmp_path / "2.npz", arrays)
     assert (tmp_path / "1.npz").read_bytes() == (tmp_path / "2.npz").read_bytes()

@@ -4,6 +4,7 @@ import json
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +35,7 @@ def test_batches_are_consistent(sim_dataset: Path) -> None:
     )  # the rear half (actor x < 0, columns 0-19) is kept
 
 
-def pedestrian_protocol() -> dict:
+def pedestrian_protocol() -> dict[str, Any]:
     doc = json.loads(resources.files("realim.benchmark").joinpath("protocols", "realim-v1.json").read_text())
     doc.update(name="pedestrian-2.5hz", rate_hz=2.5, history=8, future=12,
                horizons=[{"label": "fde", "seconds": 4.8}], means=[{"label": "ade", "up_to_seconds": 4.8}])  # fmt: skip
@@ -56,5 +57,7 @@ def test_path_only_dataset_scores_path_and_no_pose(sim_dataset: Path, tmp_path: 
     protocol = protocol_from_json(pedestrian_protocol())
     pred = predict_baseline("cv", ds, "default", "test", protocol)
     result = score_prediction(pred, load_truth(ds, "default", "test", protocol), protocol, bootstrap_rounds=50)
-    assert list(result["path_mm"]) == ["fde", "ade"] and result["path_mm"]["fde"] > result["path_mm"]["ade"] > 0
+    fde_mm, ade_mm = result["path_mm"]["fde"], result["path_mm"]["ade"]
+    assert list(result["path_mm"]) == ["fde", "ade"] and fde_mm is not None and ade_mm is not None
+    assert fde_mm > ade_mm > 0
     assert result["pose_mm"] is None and result["ci95"]["pose_mm"] is None

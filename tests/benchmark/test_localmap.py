@@ -10,7 +10,7 @@ from realim.benchmark.localmap import (
     partial_map,
     unknown_map,
 )
-from realim.benchmark.protocol import load_protocol
+from realim.benchmark.protocol import MapValues, load_protocol
 from realim.format.maps import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from realim.format.sequence import PointCloud
 from realim.geometry import planar_pose
@@ -99,8 +99,8 @@ def test_partial_and_unknown_ablations() -> None:
     assert partial.dtype == np.float32 and np.array_equal(maps, np.ones_like(maps))  # input untouched
 
 
-@pytest.mark.parametrize("values", ["counts", "binary"])
-def test_empty_cloud_gives_free_maps(values: str) -> None:
+@pytest.mark.parametrize("values", [MapValues.COUNTS, MapValues.BINARY])
+def test_empty_cloud_gives_free_maps(values: MapValues) -> None:
     from dataclasses import replace
 
     spec = replace(SPEC, values=values)

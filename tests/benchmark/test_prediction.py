@@ -16,19 +16,19 @@ V1 = load_protocol("realim-v1")
 IDS = np.array([f"ha_f1_seq1.{i}" for i in range(6)])
 
 
-def arrays(**changes: object) -> dict[str, np.ndarray]:
+def arrays(**changes: np.ndarray | None) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     meta = make_metadata(protocol=V1, split="default", set_name="test", dataset={"name": "sim-im"}, method="test")
-    base: dict[str, np.ndarray] = {
+    base: dict[str, np.ndarray | None] = {
         "window_id": IDS[::-1].copy(),  # any order
         "joints": rng.normal(size=(6, 15, 18, 3)).astype(np.float32),
         "metadata": np.array(json.dumps(meta)),
     }
-    base.update(changes)  # type: ignore[arg-type]
+    base.update(changes)
     return {k: v for k, v in base.items() if v is not None}
 
 
-def load(path: Path, **kwargs: object) -> Prediction:
+def load(path: Path, **kwargs: int) -> Prediction:
     return read_prediction(path, protocol=V1, expected_ids=IDS, split="default", set_name="test", **kwargs)
 
 

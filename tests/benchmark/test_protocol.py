@@ -1,6 +1,7 @@
 import json
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -8,7 +9,7 @@ from realim.benchmark.protocol import builtin_protocols, load_protocol, protocol
 from realim.errors import ProtocolError
 
 
-def doc(**changes: object) -> dict:
+def doc(**changes: object) -> dict[str, Any]:
     base = json.loads(resources.files("realim.benchmark").joinpath("protocols", "realim-v1.json").read_text())
     base.update(changes)
     return base
@@ -52,7 +53,7 @@ def test_pedestrian_protocol_at_2_5_hz() -> None:
         ({"extra": 1}, "Additional properties"),
     ],
 )
-def test_invalid_protocols(changes: dict, match: str) -> None:
+def test_invalid_protocols(changes: dict[str, object], match: str) -> None:
     with pytest.raises(ProtocolError, match=match):
         protocol_from_json(doc(**changes))
 

@@ -8,24 +8,45 @@ import numpy as np
 import pytest
 
 from realim.benchmark.prediction import Prediction
-from realim.benchmark.protocol import load_protocol
-from realim.benchmark.score import format_table, load_truth, score_prediction
+from realim.benchmark.protocol import Protocol, load_protocol
+from realim.benchmark.score import HorizonMM, Truth, format_table, load_truth, score_prediction
 from realim.format.dataset import open_dataset
 from realim.models.baselines import constant_velocity, predict_baseline
 from realim.schema import schema_errors
+from realim.typing import NDArrayF64
 
 V1 = load_protocol("realim-v1")
 PAPER = load_protocol("paper")
 
 
 @pytest.fixture(scope="module")
-def truth(sim_dataset: Path):
+def truth(sim_dataset: Path) -> Truth:
     return load_truth(open_dataset(sim_dataset), "default", "test", V1)
 
 
-def loop_scores(pred: np.ndarray, gt: np.ndarray, frames_by_label: dict[str, list[int]]) -> tuple[dict, dict]:
-    """Path and pose errors per horizon, computed window by window with plain Python."""
-    path, pose = {}, {}
+def error_mm(horizons: HorizonMM | None, label: str) -> float:
+    """The error at one horizon of a score record, in mm; the test fails where the record has none."""
+    assert horizons is not None, "the record has no errors of this kind"
+    value = horizons[label]
+    assert value is not None, f"the record has no error at {label}"
+    return value
+
+
+def loop_scores(
+    pred: NDArrayF64, gt: NDArrayF64, frames_by_label: dict[str, list[int]]
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Path and pose errors per horizon, computed window by window with plain Python.
+
+    Args:
+        pred: (W, F, 18, 3) predicted joints, m.
+        gt: (W, F, 18, 3) true joints, m.
+        frames_by_label: horizon label -> the future frames it averages.
+
+    Returns:
+        Path and pose errors, horizon label -> mm.
+    """
+    path: dict[str, float] = {}
+    pose: dict[str, float] = {}
     for label, frames in frames_by_label.items():
         p_sum = q_sum = 0.0
         for w in range(pred.shape[0]):
@@ -43,16 +64,17 @@ def loop_scores(pred: np.ndarray, gt: np.ndarray, frames_by_label: dict[str, lis
     return path, pose
 
 
-def test_oracle_scores_zero_and_is_marked(sim_dataset: Path, truth) -> None:
+def test_oracle_scores_zero_and_is_marked(sim_dataset: Path, truth: Truth) -> None:
     pred = predict_baseline("oracle", open_dataset(sim_dataset), "default", "test", V1)
     result = score_prediction(pred, truth, V1, bootstrap_rounds=50)
     assert result["oracle"] is True and result["windows"] == len(truth.index) > 50
+    assert result["pose_mm"] is not None
     assert all(v == 0 for v in result["path_mm"].values()) and all(v == 0 for v in result["pose_mm"].values())
     assert result["collision_rate"]["ground_truth"] == 0.0
 
 
 @pytest.mark.parametrize("protocol", [V1, PAPER], ids=["realim-v1", "paper"])
-def test_constant_velocity_matches_a_plain_loop(sim_dataset: Path, protocol) -> None:
+def test_constant_velocity_matches_a_plain_loop(sim_dataset: Path, protocol: Protocol) -> None:
     truth = load_truth(open_dataset(sim_dataset), "default", "test", protocol)
     joints = constant_velocity(truth.history, protocol.future)
     pred = Prediction(truth.index.window_ids(), joints, None, None, {"method": "cv", "split": "default"})
@@ -64,66 +86,71 @@ def test_constant_velocity_matches_a_plain_loop(sim_dataset: Path, protocol) -> 
                                   replace(truth, history=truth.history[sub], future=truth.future[sub],
                                           interpolated=truth.interpolated[sub], seq_of_window=truth.seq_of_window[sub]),
                                   protocol, bootstrap_rounds=20)  # fmt: skip
+    assert sub_result["pose_mm"] is not None
     for label in frames:
         assert sub_result["path_mm"][label] == pytest.approx(path[label], abs=1e-3)
         assert sub_result["pose_mm"][label] == pytest.approx(pose[label], abs=1e-3)
-    assert 0 < result["path_mm"]["0.5s"] < result["path_mm"]["3.0s"]
-    lo, hi = result["ci95"]["path_mm"]["3.0s"]
-    assert lo < result["path_mm"]["3.0s"] < hi
+    assert 0 < error_mm(result["path_mm"], "0.5s") < error_mm(result["path_mm"], "3.0s")
+    ci95_mm = result["ci95"]["path_mm"]["3.0s"]
+    assert ci95_mm is not None
+    lo, hi = ci95_mm
+    assert lo < error_mm(result["path_mm"], "3.0s") < hi
     assert result["final_displacement_mm"] == pytest.approx(result["path_mm"]["3.0s"], rel=1e-6)
 
 
-def test_paper_and_v1_differ_exactly_where_their_frames_do(sim_dataset: Path, truth) -> None:
+def test_paper_and_v1_differ_exactly_where_their_frames_do(sim_dataset: Path, truth: Truth) -> None:
     pred = predict_baseline("cv", open_dataset(sim_dataset), "default", "test", V1)
     v1 = score_prediction(pred, truth, V1, bootstrap_rounds=20)
     paper = score_prediction(replace(pred, metadata={**pred.metadata, "protocol": "paper"}), truth, PAPER,
                              bootstrap_rounds=20)  # fmt: skip
     for label in ("0.5s", "1.0s", "2.0s", "3.0s", "mean3s"):
         assert paper["path_mm"][label] == pytest.approx(v1["path_mm"][label])
-    assert paper["path_mm"]["1.5s"] > v1["path_mm"]["1.5s"]  # frames 7, 8 lie further ahead than 6, 7
-    assert paper["path_mm"]["mean2s"] < v1["path_mm"]["mean2s"]  # omits the 2.0 s frame
+    # frames 7, 8 lie further ahead than 6, 7
+    assert error_mm(paper["path_mm"], "1.5s") > error_mm(v1["path_mm"], "1.5s")
+    assert error_mm(paper["path_mm"], "mean2s") < error_mm(v1["path_mm"], "mean2s")  # omits the 2.0 s frame
 
 
-def test_best_of_k_and_weighted(sim_dataset: Path, truth) -> None:
+def test_best_of_k_and_weighted(sim_dataset: Path, truth: Truth) -> None:
     cv = constant_velocity(truth.history, V1.future)
     samples = np.stack([cv, truth.future, cv], axis=1)  # the truth is one of three samples
     prob = np.tile(np.array([0.25, 0.5, 0.25], np.float32), (len(cv), 1))
     pred = Prediction(truth.index.window_ids(), cv, samples, prob, {"method": "k"})
     result = score_prediction(pred, truth, V1, bootstrap_rounds=20)
     mk = result["min_k"]
+    assert mk is not None
     assert mk["k"] == 3 and all(v == 0 for v in mk["path_mm"].values())
-    for label, value in result["path_mm"].items():
-        assert mk["weighted_path_mm"][label] == pytest.approx(0.5 * value, abs=1e-3)
+    for label in result["path_mm"]:
+        assert mk["weighted_path_mm"][label] == pytest.approx(0.5 * error_mm(result["path_mm"], label), abs=1e-3)
 
 
-def test_breakdowns_add_up(truth, sim_dataset: Path) -> None:
+def test_breakdowns_add_up(truth: Truth, sim_dataset: Path) -> None:
     pred = predict_baseline("zero", open_dataset(sim_dataset), "default", "test", V1)
     result = score_prediction(pred, truth, V1, bootstrap_rounds=20)
     groups = result["per_sequence"].values()
     assert sum(g["windows"] for g in groups) == result["windows"]
-    weighted = sum(g["windows"] * g["path_mm"]["3.0s"] for g in groups) / result["windows"]
+    weighted = sum(g["windows"] * error_mm(g["path_mm"], "3.0s") for g in groups) / result["windows"]
     assert weighted == pytest.approx(result["path_mm"]["3.0s"], rel=1e-6)
     assert set(result["per_building"]) <= {"ha", "hb"}
 
 
-def test_path_only_prediction_has_no_pose(truth) -> None:
+def test_path_only_prediction_has_no_pose(truth: Truth) -> None:
     joints = constant_velocity(truth.history, V1.future)
     joints[:, :, :17] = np.nan
     pred = Prediction(truth.index.window_ids(), joints, None, None, {"method": "path"})
     result = score_prediction(pred, truth, V1, bootstrap_rounds=20)
-    assert result["pose_mm"] is None and result["path_mm"]["1.0s"] > 0
+    assert result["pose_mm"] is None and error_mm(result["path_mm"], "1.0s") > 0
     table = format_table(result)
     assert "pose (mm)" in table and "n/a" in table
 
 
-def test_table_has_the_paper_layout(sim_dataset: Path, truth) -> None:
+def test_table_has_the_paper_layout(sim_dataset: Path, truth: Truth) -> None:
     pred = predict_baseline("cv", open_dataset(sim_dataset), "default", "test", V1)
     table = format_table(score_prediction(pred, truth, V1, bootstrap_rounds=20)).splitlines()
     assert table[1].split() == ["0.5s", "1.0s", "1.5s", "2.0s", "3.0s", "mean2s", "mean3s"]
     assert table[3].startswith("path (mm)") and table[5].startswith("pose (mm)")
 
 
-def test_every_record_shape_conforms_to_the_score_schema(truth) -> None:
+def test_every_record_shape_conforms_to_the_score_schema(truth: Truth) -> None:
     """Full pose, path only and K samples: each record validates, and the schema is strict enough to catch drift."""
     cv = constant_velocity(truth.history, V1.future)
     path_only = cv.copy()

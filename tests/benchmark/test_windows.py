@@ -20,16 +20,22 @@ from realim.format.dataset import open_dataset
 from realim.format.sequence import HumanTrack
 from realim.format.skeleton import ROOT, Joint
 from realim.geometry import rot_z
+from realim.typing import NDArrayF64
 
 V1 = load_protocol("realim-v1")
 
 
-def linear_track(t: np.ndarray, velocity=(1.0, 0.5, 0.0)) -> HumanTrack:
-    """Every joint moving at a constant velocity, so linear interpolation is exact."""
+def linear_track(t_s: NDArrayF64, velocity: tuple[float, float, float] = (1.0, 0.5, 0.0)) -> HumanTrack:
+    """Every joint moving at a constant velocity (m/s, map frame), so linear interpolation is exact.
+
+    Args:
+        t_s: (T,) stamps, seconds.
+        velocity: the joints' velocity, m/s in the map frame.
+    """
     base = np.random.default_rng(0).normal(size=(18, 3))
-    joints = base[None] + (t - t[0])[:, None, None] * np.array(velocity)
-    return HumanTrack(t=t, joints_map=joints.astype(np.float32), conf=np.ones((t.size, 18), np.float32),
-                      interpolated=np.zeros(t.size, bool))  # fmt: skip
+    joints = base[None] + (t_s - t_s[0])[:, None, None] * np.array(velocity)
+    return HumanTrack(t=t_s, joints_map=joints.astype(np.float32), conf=np.ones((t_s.size, 18), np.float32),
+                      interpolated=np.zeros(t_s.size, bool))  # fmt: skip
 
 
 def test_resample_onto_absolute_multiples_and_exact_on_linear_motion() -> None:
@@ -115,7 +121,9 @@ def test_index_over_a_dataset(sim_dataset: Path) -> None:
         index.locate(np.array([len(index)]))
 
 
-def test_cache_returns_the_same_track_and_survives_damage(sim_dataset: Path, tmp_path: Path, monkeypatch) -> None:
+def test_cache_returns_the_same_track_and_survives_damage(
+    sim_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("REALIM_CACHE", str(tmp_path))
     reader = next(open_dataset(sim_dataset).sequences())
     fresh = load_resampled(reader, V1)

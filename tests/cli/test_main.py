@@ -2,6 +2,7 @@ import errno
 import resource
 import subprocess
 import sys
+from pathlib import Path
 
 import click
 import pytest
@@ -36,7 +37,7 @@ def test_unknown_command_is_a_usage_error() -> None:
     assert result.exit_code == 2
 
 
-def test_console_script_runs_without_traceback_on_bad_path(tmp_path) -> None:
+def test_console_script_runs_without_traceback_on_bad_path(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "realim", "validate", str(tmp_path)], capture_output=True, text=True, check=False
     )
@@ -73,7 +74,7 @@ def test_system_errors_are_one_line_and_exit_2(error: BaseException, line: str) 
     assert result.output.count("\n") == 1 and result.output.startswith(line)
 
 
-def test_a_write_past_the_file_size_limit_is_one_line_and_leaves_nothing(sim_dataset, tmp_path) -> None:
+def test_a_write_past_the_file_size_limit_is_one_line_and_leaves_nothing(sim_dataset: Path, tmp_path: Path) -> None:
     """A real failing write (RLIMIT_FSIZE, like a full disk): one line, exit 2, no output and no partial file."""
     out = tmp_path / "out"
     out.mkdir()

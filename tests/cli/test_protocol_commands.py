@@ -2,7 +2,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 
 from realim.benchmark.protocol import load_protocol
 from realim.benchmark.windows import split_index
@@ -11,7 +11,8 @@ from realim.format.dataset import open_dataset
 from realim.io import read_npz, write_npz
 
 
-def run(*args: str):
+def run(*args: str | Path) -> Result:
+    """The CLI's result for these arguments (paths as their strings)."""
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 

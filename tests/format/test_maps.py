@@ -69,4 +69,5 @@ def test_bad_yaml_and_pgm(tmp_path: Path) -> None:
 
 def test_grid_rejects_wrong_dtype() -> None:
     with pytest.raises(ValueError, match="int8"):
-        OccupancyGrid(data=np.zeros((3, 3)), resolution_m=0.1, origin_xy_m=(0.0, 0.0))
+        # float64 on purpose: the runtime dtype check is under test, so the call breaks the annotation
+        OccupancyGrid(data=np.zeros((3, 3)), resolution_m=0.1, origin_xy_m=(0.0, 0.0))  # type: ignore[arg-type]

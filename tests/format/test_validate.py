@@ -4,6 +4,7 @@ import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,14 +13,16 @@ from realim.errors import FormatError
 from realim.format.validate import validate_dataset, validate_path, validate_sequence
 from realim.io import read_npz, sha256_file, write_npz
 
-Breaker = Callable[[Path], None]
+Breaker = Callable[[Path], object]
+Arrays = dict[str, np.ndarray]  # an .npz's arrays by name
+Json = dict[str, Any]  # a parsed JSON object
 
 
-def manifest(seq: Path) -> dict:
+def manifest(seq: Path) -> Json:
     return json.loads((seq / "sequence.json").read_text())
 
 
-def save_manifest(seq: Path, m: dict) -> None:
+def save_manifest(seq: Path, m: Json) -> None:
     (seq / "sequence.json").write_text(json.dumps(m))
 
 
@@ -30,7 +33,7 @@ def refresh_checksum(seq: Path, name: str) -> None:
     save_manifest(seq, m)
 
 
-def edit_npz(name: str, edit: Callable[[dict], None]) -> Breaker:
+def edit_npz(name: str, edit: Callable[[Arrays], None]) -> Breaker:
     def breaker(seq: Path) -> None:
         arrays = read_npz(seq / name)
         edit(arrays)
@@ -41,7 +44,7 @@ def edit_npz(name: str, edit: Callable[[dict], None]) -> Breaker:
     return breaker
 
 
-def edit_manifest(edit: Callable[[dict], None]) -> Breaker:
+def edit_manifest(edit: Callable[[Json], None]) -> Breaker:
     def breaker(seq: Path) -> None:
         m = manifest(seq)
         edit(m)
@@ -59,68 +62,68 @@ def edit_file(name: str, edit: Callable[[bytes], bytes], *, refresh: bool = True
     return breaker
 
 
-def setitem(key: str, value: object) -> Callable[[dict], None]:
+def setitem(key: str, value: object) -> Callable[[dict[str, Any]], None]:
     return lambda d: d.__setitem__(key, value)
 
 
-def human_t_repeat(a: dict) -> None:
+def human_t_repeat(a: Arrays) -> None:
     a["t"][5] = a["t"][4]
 
 
-def human_partial_nan(a: dict) -> None:
+def human_partial_nan(a: Arrays) -> None:
     a["joints"][3, 2, 1] = np.nan
 
 
-def human_root_nan(a: dict) -> None:
+def human_root_nan(a: Arrays) -> None:
     a["joints"][7, 17] = np.nan
     a["conf"][7, 17] = 0
 
 
-def human_missing_with_conf(a: dict) -> None:
+def human_missing_with_conf(a: Arrays) -> None:
     a["joints"][9, 4] = np.nan
 
 
-def robot_skew(a: dict) -> None:
+def robot_skew(a: Arrays) -> None:
     a["T_map_base"][3, :3, :3] *= 1.01
 
 
-def robot_bottom(a: dict) -> None:
+def robot_bottom(a: Arrays) -> None:
     a["T_map_base"][2, 3, 0] = 0.5
 
 
-def robot_nan(a: dict) -> None:
+def robot_nan(a: Arrays) -> None:
     a["T_map_base"][1, 0, 3] = np.inf
 
 
-def drop_key(key: str) -> Callable[[dict], None]:
+def drop_key(key: str) -> Callable[[dict[str, Any]], None]:
     return lambda d: d.pop(key)
 
 
-def present_root_only(m: dict) -> None:
+def present_root_only(m: Json) -> None:
     m["joints_present"] = [17]
 
 
-def map_res(m: dict) -> None:
+def map_res(m: Json) -> None:
     m["map"]["resolution_m"] = 0.1
 
 
-def map_size(m: dict) -> None:
+def map_size(m: Json) -> None:
     m["map"]["width"] += 1
 
 
-def arrays_desc(m: dict) -> None:
+def arrays_desc(m: Json) -> None:
     m["arrays"]["robot.npz:t"]["shape"] = [1]
 
 
-def cloud_count(m: dict) -> None:
+def cloud_count(m: Json) -> None:
     m["arrays"]["cloud.ply:vertex"]["shape"][0] += 1
 
 
-def start_time(m: dict) -> None:
+def start_time(m: Json) -> None:
     m["time"]["start"] += 1.0
 
 
-def rate(m: dict) -> None:
+def rate(m: Json) -> None:
     m["rates_hz"]["human"] = 15.0
 
 
@@ -128,7 +131,7 @@ def pgm_levels(raw: bytes) -> bytes:
     return raw[:-10] + bytes([128]) * 10
 
 
-def human_t_nan(a: dict) -> None:
+def human_t_nan(a: Arrays) -> None:
     a["t"][3] = np.nan
 
 
@@ -148,15 +151,15 @@ def cloud_nan(seq: Path) -> None:
     refresh_checksum(seq, "cloud.ply")
 
 
-def camera_skew(m: dict) -> None:
+def camera_skew(m: Json) -> None:
     m["cameras"]["rear"]["T_base_optical"][0][0] *= 1.1
 
 
-def camera_bottom(m: dict) -> None:
+def camera_bottom(m: Json) -> None:
     m["cameras"]["front"]["T_base_optical"][3] = [0.0, 0.0, 1.0, 1.0]
 
 
-def camera_unknown_role(m: dict) -> None:
+def camera_unknown_role(m: Json) -> None:
     m["cameras"]["side"] = m["cameras"]["rear"]
 
 
@@ -267,7 +270,7 @@ def dataset_copy(sim_dataset: Path, tmp_path: Path) -> Path:
     return Path(shutil.copytree(sim_dataset, tmp_path / "ds"))
 
 
-def edit_json(path: Path, edit: Callable[[dict], None]) -> None:
+def edit_json(path: Path, edit: Callable[[Json], None]) -> None:
     doc = json.loads(path.read_text())
     edit(doc)
     path.write_text(json.dumps(doc))
@@ -308,7 +311,7 @@ def split_name(ds: Path) -> None:
     edit_json(ds / "dataset.json", lambda d: d["splits"]["default"].__setitem__("sha256", sha256_file(path)))
 
 
-DATASET_CASES: list[tuple[str, Callable[[Path], None], str]] = [
+DATASET_CASES: list[tuple[str, Breaker, str]] = [
     ("sequence id disagrees", dataset_id, "sequences[1].id: 'zz_f1_seq1' but the sequence says"),
     ("split name disagrees", split_name, "name: is 'other', dataset.json lists it as 'default'"),
     ("dataset.json missing", lambda d: (d / "dataset.json").write_text("[]"), "is not of type 'object'"),
@@ -335,7 +338,7 @@ DATASET_CASES: list[tuple[str, Callable[[Path], None], str]] = [
 
 
 @pytest.mark.parametrize(("name", "breaker", "expected"), DATASET_CASES, ids=[c[0] for c in DATASET_CASES])
-def test_dataset_rule(dataset_copy: Path, name: str, breaker: Callable[[Path], None], expected: str) -> None:
+def test_dataset_rule(dataset_copy: Path, name: str, breaker: Breaker, expected: str) -> None:
     breaker(dataset_copy)
     lines = [str(p) for p in validate_dataset(dataset_copy)]
     assert any(expected in line for line in lines), f"{name}: {expected!r} not in {lines}"

@@ -47,7 +47,7 @@ def test_config_files_extend_and_round_trip(tmp_path: Path) -> None:
         ({"format": "realim-model-config", "format_version": 1, "name": "x"}, r"missing field 'pathnet'"),
     ],
 )
-def test_bad_configs_fail_in_one_line_naming_the_field(tmp_path: Path, doc: dict, match: str) -> None:
+def test_bad_configs_fail_in_one_line_naming_the_field(tmp_path: Path, doc: dict[str, object], match: str) -> None:
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(ModelError, match=match):

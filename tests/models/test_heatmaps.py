@@ -62,4 +62,5 @@ def test_heatmap_layout_matches_the_local_map_rows_and_columns() -> None:
     centres = cell_centers_actor(SPEC)
     row, col = 7, 31
     xy = torch.from_numpy(centres[row, col][None]).float()
-    assert np.unravel_index(int(gaussian_heatmaps(xy, GEO)[0].argmax()), (40, 40)) == (row, col)
+    peak = np.unravel_index(int(gaussian_heatmaps(xy, GEO)[0].argmax()), (40, 40))
+    assert tuple(int(i) for i in peak) == (row, col)

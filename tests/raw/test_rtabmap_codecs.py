@@ -102,7 +102,8 @@ def test_transform_blob_is_3x4_float32_row_major() -> None:
     T[:3, 3] = [1.5, -2.0, 0.25]
     blob = encode_transform(T)
     assert len(blob) == 48 and struct.unpack("<12f", blob)[3] == 1.5
-    assert np.allclose(decode_transform(blob), T)
+    T_decoded = decode_transform(blob)
+    assert T_decoded is not None and np.allclose(T_decoded, T)
     assert decode_transform(bytes(48)) is None and decode_transform(None) is None
     with pytest.raises(CorruptBlobError, match="48"):
         decode_transform(bytes(40))

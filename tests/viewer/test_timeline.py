@@ -31,8 +31,10 @@ def test_uneven_tracks_step_by_time_not_by_frame_count() -> None:
 
 def test_playback_advances_by_speed_and_loops_or_stops_at_the_end() -> None:
     tl = timeline()
-    assert tl.advance(1.0, 0.5, 2.0, loop=False) == (pytest.approx(2.0), False)
-    assert tl.advance(2.8, 0.5, 1.0, loop=False) == (pytest.approx(3.0), True)
+    position, ended = tl.advance(1.0, 0.5, 2.0, loop=False)
+    assert position == pytest.approx(2.0) and not ended
+    position, ended = tl.advance(2.8, 0.5, 1.0, loop=False)
+    assert position == pytest.approx(3.0) and ended
     position, ended = tl.advance(2.8, 0.5, 1.0, loop=True)
     assert position == pytest.approx(0.3) and not ended
 
