@@ -10,7 +10,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from realim.benchmark.protocol import LocalMapSpec
+from realim.benchmark.protocol import LocalMapSpec, MapValues
 from realim.format.maps import OccupancyGrid
 from realim.format.sequence import PointCloud
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
@@ -95,7 +95,7 @@ def local_maps_from_cloud(obstacles: ObstaclePoints, spec: LocalMapSpec, T_map_a
         voxel = np.unique(((owner[ok] * n + row[ok]) * n + col[ok]) * n_z + zb[ok])
         counts = np.bincount(voxel // n_z, minlength=len(near) * n * n).reshape(len(near), n, n)
         out[start : start + len(near)] = counts
-    return (out > 0).astype(np.float32) if spec.values == "binary" else out
+    return (out > 0).astype(np.float32) if spec.values is MapValues.BINARY else out
 
 
 def cell_centers_actor(spec: LocalMapSpec, *, sub: int = 1) -> NDArrayF64:

@@ -6,13 +6,22 @@ authors' random 80/20 split of windows leaks; docs/protocol.md).
 
 import math
 from collections.abc import Mapping, Sequence
+from enum import StrEnum, unique
 
 import numpy as np
 
 from realim.errors import ProtocolError
 from realim.format.dataset import Split
 
-__all__ = ["AUTHORS_TEST", "AUTHORS_TRAIN", "authors_realim", "by_sequence", "cross_building"]
+__all__ = [
+    "AUTHORS_TEST",
+    "AUTHORS_TRAIN",
+    "SplitKind",
+    "authors_realim",
+    "by_sequence",
+    "cross_building",
+    "make_split",
+]
 
 # The authors' Real-IM split (iros2024_poseForecasting), by sequence name; their folders carry a "_raw" suffix.
 AUTHORS_TRAIN = ("kl_f2_seq1", "kl_f4_seq2", "me_f2_seq2", "op_seq3")
@@ -97,3 +106,33 @@ def authors_realim(ids: Sequence[str], *, seed: int = 0, val_fraction: float = 0
         sets={"train": tuple(train), "val": tuple(val), "test": tuple(by_name[n] for n in AUTHORS_TEST)},
         description="the authors' Real-IM split (iros2024_poseForecasting): 4 training sequences, me_f2_seq1 test",
     )
+
+
+@unique
+class SplitKind(StrEnum):
+    """The split makers, by the name `realim splits make --kind` takes."""
+
+    BY_SEQUENCE = "by-sequence"  # a seeded shuffle of whole sequences
+    CROSS_BUILDING = "cross-building"  # held-out buildings
+    AUTHORS = "authors"  # the authors' Real-IM split, by sequence name
+
+
+def make_split(
+    kind: SplitKind,
+    building_of: Mapping[str, str],
+    *,
+    test_buildings: Sequence[str] = (),
+    seed: int = 0,
+    val_fraction: float = 0.1,
+) -> Split:
+    """A split of the sequences in `building_of` (sequence id -> building code) by one of the makers.
+
+    Raises:
+        ProtocolError: the maker cannot split these sequences (see each maker).
+    """
+    ids = sorted(building_of)
+    if kind is SplitKind.BY_SEQUENCE:
+        return by_sequence(ids, seed=seed, val_fraction=val_fraction)
+    if kind is SplitKind.CROSS_BUILDING:
+        return cross_building(building_of, test_buildings=test_buildings or None, seed=seed, val_fraction=val_fraction)
+    return authors_realim(ids, seed=seed, val_fraction=val_fraction)

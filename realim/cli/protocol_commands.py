@@ -6,6 +6,7 @@ from typing import TypeVar
 
 import click
 
+from realim.benchmark.splits import SplitKind, make_split
 from realim.cli.options import existing_path, new_path
 
 FC = TypeVar("FC", bound=Callable[..., object])
@@ -68,7 +69,7 @@ def splits_check(dataset_path: Path, split_file: Path) -> None:
 @click.argument("dataset_path", type=existing_path)
 @click.option(
     "--kind",
-    type=click.Choice(["by-sequence", "cross-building", "authors"]),
+    type=click.Choice([k.value for k in SplitKind]),
     required=True,
     help="by-sequence (seeded shuffle), cross-building (held-out buildings), authors (Real-IM by name).",
 )
@@ -82,19 +83,12 @@ def splits_make(
     dataset_path: Path, kind: str, test_buildings: tuple[str, ...], seed: int, val_fraction: float, out: Path
 ) -> None:
     """Write a new split file for a dataset (the dataset itself is never modified)."""
-    from realim.benchmark.splits import authors_realim, by_sequence, cross_building
     from realim.format.dataset import open_dataset
     from realim.io import save_json
 
     ds = open_dataset(dataset_path)
-    ids = ds.sequence_ids
-    if kind == "by-sequence":
-        split = by_sequence(ids, seed=seed, val_fraction=val_fraction)
-    elif kind == "cross-building":
-        buildings = {e["id"]: e["building"] for e in ds.manifest["sequences"]}
-        split = cross_building(buildings, test_buildings=test_buildings or None, seed=seed, val_fraction=val_fraction)
-    else:
-        split = authors_realim(ids, seed=seed, val_fraction=val_fraction)
+    buildings = {e["id"]: e["building"] for e in ds.manifest["sequences"]}
+    split = make_split(SplitKind(kind), buildings, test_buildings=test_buildings, seed=seed, val_fraction=val_fraction)
     save_json(out, split.to_json())
     click.echo(f"wrote {out}: " + ", ".join(f"{k} {len(v)}" for k, v in split.sets.items()))
 

@@ -61,8 +61,9 @@ def protocol_record(protocol: Protocol) -> dict[str, Any]:
         "future": protocol.future,
         "stride": protocol.stride,
         "max_interpolated_s": protocol.max_interpolated_s,
-        "heading": asdict(protocol.heading),
-        "local_map": {**asdict(protocol.local_map), "z_band_m": list(protocol.local_map.z_band_m)},
+        # JSON-plain values (enums as their strings): checkpoints load with torch's weights_only unpickler
+        "heading": json.loads(json.dumps(asdict(protocol.heading))),
+        "local_map": json.loads(json.dumps(asdict(protocol.local_map))),
     }
 
 

@@ -1,6 +1,6 @@
 import pytest
 
-from realim.benchmark.splits import authors_realim, by_sequence, cross_building
+from realim.benchmark.splits import SplitKind, authors_realim, by_sequence, cross_building, make_split
 from realim.errors import ProtocolError
 
 IDS = [f"{b}_f1_seq{i}" for b in ("ha", "hb", "hc", "hd", "he") for i in (1, 2)]
@@ -35,3 +35,17 @@ def test_authors_split_by_name_with_or_without_the_raw_suffix() -> None:
     assert authors_realim([r.removesuffix("_raw") for r in real], val_fraction=0.25).sets["val"] != ()
     with pytest.raises(ProtocolError, match=r"needs sequences \['op_seq3'\]"):
         authors_realim(real[:3] + real[4:])
+
+
+def test_make_split_dispatches_every_kind_to_its_maker() -> None:
+    building_of = {f"s{i}": "ha" if i < 4 else "hb" for i in range(8)}
+    ids = sorted(building_of)
+    expected = {
+        SplitKind.BY_SEQUENCE: by_sequence(ids, seed=4),
+        SplitKind.CROSS_BUILDING: cross_building(building_of, test_buildings=["hb"], seed=4),
+    }
+    for kind, split in expected.items():
+        assert make_split(kind, building_of, test_buildings=["hb"], seed=4).sets == split.sets
+    assert list(make_split(SplitKind.CROSS_BUILDING, building_of, test_buildings=["hb"]).sets["test"]) == ids[4:]
+    with pytest.raises(ProtocolError, match="authors' Real-IM split needs sequences"):
+        make_split(SplitKind.AUTHORS, building_of)
