@@ -18,6 +18,16 @@ from realim import __version__
 from realim.errors import RealimError
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+# import name -> the extra that installs it (pyproject.toml); `pip install realim` alone has none of them
+EXTRA_OF_MODULE = {
+    **dict.fromkeys(("rosbags", "mcap", "mcap_ros1", "mcap_ros2", "cv2", "lz4", "open3d"), "convert"),
+    **dict.fromkeys(("trimesh", "rtree"), "sim"),
+    "viser": "view",
+    "torch": "models",
+    **dict.fromkeys(
+        ("fastapi", "uvicorn", "sqlalchemy", "alembic", "jinja2", "httpx", "matplotlib", "psycopg"), "server"
+    ),
+}
 
 
 def describe_os_error(err: OSError) -> str:
@@ -41,6 +51,13 @@ class RealimGroup(click.Group):
             return super().invoke(ctx)
         except RealimError as err:
             click.echo(f"realim: error: {err}", err=True)
+            ctx.exit(2)
+        except ModuleNotFoundError as err:
+            extra = EXTRA_OF_MODULE.get((err.name or "").partition(".")[0])
+            if extra is None:
+                raise
+            msg = f"this command needs the '{extra}' extra ({err}); install it with: pip install 'realim[{extra}]'"
+            click.echo(f"realim: error: {msg}", err=True)
             ctx.exit(2)
         except OSError as err:
             click.echo(f"realim: error: {describe_os_error(err)}", err=True)
