@@ -1,0 +1,153 @@
+"""A phase's board: one row per visible scored submission, ranked on the primary column, sortable by any.
+
+Every error is lower-is-better. A missing value (pose of a path-only file) is a dash and sorts last whichever
+way a column is sorted; it never ranks first. Ranks follow the primary column (path error, mean over 3 s), then
+the submission time; the order shown may follow another column.
+"""
+
+import csv
+import datetime as dt
+import io
+from dataclasses import dataclass
+from enum import StrEnum, unique
+from functools import cache
+from typing import Any
+
+from realim.leaderboard.models import Phase, Result, Submission, Team
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from realim.benchmark.protocol import load_protocol
+
+
+@unique
+class Subset(StrEnum):
+    """Which windows a board shows: the public half, the private half, or all of them (admins)."""
+
+    PUBLIC = "public"
+    PRIVATE = "private"
+    ALL = "all"
+
+
+@dataclass(frozen=True)
+class Column:
+    """A board column.
+
+    Attributes:
+        key: its name in URLs, JSON and CSV ("path_mm.3.0s", "final_displacement_mm").
+        group: the header's first row ("path (mm)", "pose (mm)", "").
+        label: the header's second row.
+        primary: the ranking column.
+    """
+
+    key: str
+    group: str
+    label: str
+    primary: bool = False
+
+
+@cache
+def columns(protocol: str) -> tuple[Column, ...]:
+    """The columns of a phase's board, from its protocol's horizons and means."""
+    labels = load_protocol(protocol).labels
+    primary = "mean3s" if "mean3s" in labels else labels[-1]
+    out = [Column(f"path_mm.{lab}", "path (mm)", lab, primary=lab == primary) for lab in labels]
+    out += [Column(f"pose_mm.{lab}", "pose (mm)", lab) for lab in labels]
+    out += [Column("final_displacement_mm", "", "final (mm)"), Column("collision_rate", "", "collision")]
+    return tuple(out)
+
+
+def primary_column(protocol: str) -> Column:
+    """The ranking column."""
+    return next(c for c in columns(protocol) if c.primary)
+
+
+@dataclass(frozen=True)
+class Row:
+    """A board row."""
+
+    rank: int
+    submission_id: int
+    team: str
+    method: str
+    kind: str
+    parameters: int
+    uses_map: bool
+    external_data: bool
+    created_at: dt.datetime
+    values: dict[str, float | None]
+
+    def as_json(self) -> dict[str, Any]:
+        """As the JSON board holds it."""
+        return {
+            "rank": self.rank, "submission": self.submission_id, "team": self.team, "method": self.method,
+            "kind": self.kind, "parameters": self.parameters, "uses_map": self.uses_map,
+            "external_data": self.external_data, "created_at": self.created_at.isoformat(), "values": self.values,
+        }  # fmt: skip
+
+
+def _values(summary: dict[str, Any], cols: tuple[Column, ...]) -> dict[str, float | None]:
+    out: dict[str, float | None] = {}
+    for c in cols:
+        group, _, label = c.key.partition(".")
+        v = summary.get(group)
+        out[c.key] = (v or {}).get(label) if label else v
+    return out
+
+
+def _order(rows: list[Row], key: str, descending: bool) -> list[Row]:
+    present = [r for r in rows if r.values.get(key) is not None]
+    missing = [r for r in rows if r.values.get(key) is None]
+    present.sort(key=lambda r: (r.values[key], r.rank), reverse=descending)
+    return present + sorted(missing, key=lambda r: r.rank)
+
+
+def board_rows(
+    session: Session, phase: Phase, subset: Subset, *, sort: str | None = None, descending: bool = False
+) -> list[Row]:
+    """The board of a phase.
+
+    Args:
+        session: a database session.
+        phase: the phase.
+        subset: which half's figures.
+        sort: a column key to order by (default: the rank).
+        descending: reverse that column's order (missing values stay last).
+
+    Raises:
+        KeyError: `sort` names no column.
+    """
+    cols = columns(phase.protocol)
+    if sort is not None and sort not in {c.key for c in cols}:
+        raise KeyError(sort)
+    query = (
+        select(Submission.id, Team.name, Submission.method, Submission.kind, Submission.parameters,
+               Submission.uses_map, Submission.external_data, Submission.created_at, Result.summary)
+        .join(Team, Team.id == Submission.team_id)
+        .join(Result, Result.id == Submission.result_id)
+        .where(Submission.phase_id == phase.id, Submission.hidden.is_(False))
+    )  # fmt: skip
+    primary = primary_column(phase.protocol).key
+    raw = []
+    for sid, team, method, kind, params, uses_map, external, created, summary in session.execute(query).tuples():
+        part = summary.get(subset.value)
+        if part is None:
+            continue
+        raw.append((sid, team, method, kind, params, uses_map, external, created, _values(part, cols)))
+    raw.sort(key=lambda r: (r[8][primary] is None, r[8][primary] or 0.0, r[7], r[0]))
+    rows = [Row(rank=i + 1, submission_id=r[0], team=r[1], method=r[2], kind=r[3], parameters=r[4], uses_map=r[5],
+                external_data=r[6], created_at=r[7], values=r[8]) for i, r in enumerate(raw)]  # fmt: skip
+    return rows if sort is None else _order(rows, sort, descending)
+
+
+def board_csv(rows: list[Row], cols: tuple[Column, ...]) -> str:
+    """The board as CSV: one row per submission, a column per figure (empty where missing)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    head = ["rank", "submission", "team", "method", "kind", "parameters", "uses_map", "external_data", "created_at"]
+    writer.writerow([*head, *(c.key for c in cols)])
+    for r in rows:
+        fixed = [r.rank, r.submission_id, r.team, r.method, r.kind, r.parameters, int(r.uses_map),
+                 int(r.external_data), r.created_at.isoformat()]  # fmt: skip
+        writer.writerow([*fixed, *("" if r.values[c.key] is None else repr(r.values[c.key]) for c in cols)])
+    return buf.getvalue()

@@ -1,0 +1,232 @@
+"""The HTML pages (Jinja2 templates rendered on the server, no JavaScript): boards, submissions, team, admin."""
+
+import asyncio
+from collections.abc import Callable
+from functools import cache
+from http import HTTPStatus
+from pathlib import Path
+from typing import Annotated, Any
+from urllib.parse import urlencode
+
+from fastapi import APIRouter, Depends, Form, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from fastapi.templating import Jinja2Templates
+from realim.leaderboard.admin import overview
+from realim.leaderboard.api import my_submissions, phase_json, submission
+from realim.leaderboard.auth import AuthError, Caller, session_cookie, verify_token
+from realim.leaderboard.board import Subset, board_rows, columns, primary_column
+from realim.leaderboard.intake import Refused
+from realim.leaderboard.models import Kind, Phase, Result, Submission
+from realim.leaderboard.plots import Series, error_plot
+from realim.leaderboard.queue import queue_status
+from realim.leaderboard.web import SESSION_COOKIE, Context, context, may_see_subset, optional_caller
+from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
+
+from realim.benchmark.protocol import load_protocol
+
+router = APIRouter(include_in_schema=False)
+templates = Jinja2Templates(directory=Path(__file__).parent / "templates")
+Ctx = Annotated[Context, Depends(context)]
+
+
+def num(value: float | None) -> str:
+    """A figure with one decimal, or a dash when missing."""
+    return "—" if value is None else f"{value:.1f}"
+
+
+def interval(bounds: list[float] | None) -> str:
+    """A 95 % interval as its half-width."""
+    return "—" if not bounds else f"±{(bounds[1] - bounds[0]) / 2:.1f}"
+
+
+def cell(key: str, value: float | None) -> str:
+    """A board cell: mm with one decimal, the collision rate as a percentage, a dash when missing."""
+    if value is None:
+        return "—"
+    return f"{value * 100:.1f} %" if key == "collision_rate" else f"{value:.1f}"
+
+
+def _render(request: Request, ctx: Context, name: str, status: int = 200, **values: Any) -> HTMLResponse:
+    values |= {"title": ctx.site.config.title, "num": num, "interval": interval, "fmt": cell}
+    return templates.TemplateResponse(request, name, values, status_code=status)
+
+
+async def _page(request: Request, ctx: Context, build: Callable[[], HTMLResponse]) -> HTMLResponse:
+    """Run a page builder off the event loop; a refusal becomes an error page with its status."""
+    try:
+        return await run_in_threadpool(build)
+    except Refused as err:
+        return _render(request, ctx, "error.html", status=err.status, message=err.message)
+
+
+async def _caller(request: Request) -> Caller | None:
+    try:
+        return await optional_caller(request)
+    except Refused:
+        return None  # a stale cookie: the page shows what anyone sees, and the login form asks again
+
+
+@router.get("/", response_class=HTMLResponse)
+async def index(request: Request, ctx: Ctx) -> HTMLResponse:
+    """Every phase, and the queue."""
+
+    def build() -> HTMLResponse:
+        with ctx.db.session() as session:
+            phases = [phase_json(ctx, p) for p in session.scalars(select(Phase).order_by(Phase.id))]
+            queue = queue_status(session, ctx.site.config.lease_s).as_json()
+        return _render(request, ctx, "index.html", phases=phases, queue=queue)
+
+    return await _page(request, ctx, build)
+
+
+@router.get("/phases/{phase}", response_class=HTMLResponse)
+async def board_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Subset.PUBLIC, sort: str | None = None,
+                     order: str = "asc") -> HTMLResponse:  # fmt: skip
+    """A phase's board: two-row header, primary column highlighted, sortable through the URL."""
+    caller = await _caller(request)
+
+    def build() -> HTMLResponse:
+        p = ctx.phase(phase)
+        may_see_subset(p, subset, caller)
+        cols = columns(p.protocol)
+        with ctx.db.session() as session:
+            try:
+                rows = board_rows(session, p, subset, sort=sort, descending=order == "desc")
+            except KeyError as err:
+                raise Refused(HTTPStatus.UNPROCESSABLE_ENTITY, f"no column '{sort}' to sort by") from err
+        groups: list[tuple[str, int]] = []
+        for c in cols:
+            if groups and groups[-1][0] == c.group:
+                groups[-1] = (c.group, groups[-1][1] + 1)
+            else:
+                groups.append((c.group, 1))
+        links = {c.key: "?" + urlencode({"subset": subset.value, "sort": c.key,
+                                         "order": "desc" if sort == c.key and order == "asc" else "asc"})
+                 for c in cols}  # fmt: skip
+        return _render(request, ctx, "board.html", phase=p, subset=subset.value, rows=rows, columns=cols,
+                       groups=groups, primary=primary_column(p.protocol), sort=sort, order=order, sort_links=links,
+                       subsets=[s.value for s in Subset])  # fmt: skip
+
+    return await _page(request, ctx, build)
+
+
+@cache
+def _labels(protocol: str) -> tuple[str, ...]:
+    return load_protocol(protocol).labels
+
+
+def _baseline_series(ctx: Context, phase_name: str, exclude: int) -> list[Series]:
+    with ctx.db.session() as session:
+        rows = session.execute(
+            select(Submission.method, Result.public).join(Result, Result.id == Submission.result_id)
+            .join(Phase, Phase.id == Submission.phase_id)
+            .where(Phase.name == phase_name, Submission.kind != Kind.PARTICIPANT.value, Submission.id != exclude,
+                   Submission.hidden.is_(False))
+            .order_by(Submission.id)
+        ).tuples().all()  # fmt: skip
+    return [Series(name=m, path_mm=rec["path_mm"], pose_mm=rec["pose_mm"]) for m, rec in rows]
+
+
+@router.get("/submissions/{submission_id}", response_class=HTMLResponse)
+async def submission_page(request: Request, ctx: Ctx, submission_id: int) -> HTMLResponse:
+    """A submission: metadata, state and history, every horizon with intervals, breakdowns, the plot."""
+    caller = await _caller(request)
+
+    def build() -> HTMLResponse:
+        s = submission(submission_id, ctx, caller)
+        records = []
+        if s["public"] is not None:
+            records.append(("public half" if s["halves"] else "scored set", s["public"]))
+        if s.get("private"):
+            records.append(("private half", s["private"]))
+        return _render(request, ctx, "submission.html", s=s, records=records, labels=_labels(s["protocol"]),
+                       plot=s["public"] is not None)  # fmt: skip
+
+    return await _page(request, ctx, build)
+
+
+@router.get("/submissions/{submission_id}/plot.svg")
+async def submission_plot(request: Request, ctx: Ctx, submission_id: int) -> Response:
+    """Path and pose error against horizon (public half), beside the hosted baselines'."""
+    caller = await _caller(request)
+
+    def build() -> Response:
+        s = submission(submission_id, ctx, caller)
+        if s["public"] is None:
+            raise Refused(HTTPStatus.NOT_FOUND, f"submission {submission_id} has no figures yet")
+        mine = Series(name=f"{s['method']} (#{s['id']})", path_mm=s["public"]["path_mm"],
+                      pose_mm=s["public"]["pose_mm"], highlight=True)  # fmt: skip
+        svg = error_plot(load_protocol(s["protocol"]), [mine, *_baseline_series(ctx, s["phase"], s["id"])])
+        return Response(svg, media_type="image/svg+xml")
+
+    try:
+        return await run_in_threadpool(build)
+    except Refused as err:
+        return Response(err.message, status_code=err.status, media_type="text/plain")
+
+
+@router.get("/team", response_class=HTMLResponse)
+async def team_page(request: Request, ctx: Ctx) -> HTMLResponse:
+    """Your team's submissions, their states and failure messages, and your quota (log in with the token)."""
+    caller = await _caller(request)
+    if caller is None:
+        return _render(request, ctx, "login.html", heading="Team page", next="/team", message="")
+
+    def build() -> HTMLResponse:
+        mine = my_submissions(ctx, caller)
+        with ctx.db.session() as session:
+            protocols = list(session.scalars(select(Phase.protocol)))
+        label = primary_column(protocols[0]).label if protocols else "mean3s"
+        return _render(request, ctx, "team.html", team=caller.team, submissions=mine["submissions"],
+                       quota=mine["quota"], primary_label=label)  # fmt: skip
+
+    return await _page(request, ctx, build)
+
+
+@router.get("/admin", response_class=HTMLResponse)
+async def admin_page(request: Request, ctx: Ctx) -> HTMLResponse:
+    """The queue, the workers and recent errors (admin token)."""
+    caller = await _caller(request)
+    if caller is None or not caller.admin:
+        message = "" if caller is None else "this page needs an admin token"
+        return _render(request, ctx, "login.html", heading="Admin", next="/admin", message=message,
+                       status=HTTPStatus.OK if caller is None else HTTPStatus.FORBIDDEN)  # fmt: skip
+
+    def build() -> HTMLResponse:
+        return _render(request, ctx, "admin.html", o=overview(ctx.db, ctx.site.config.lease_s))
+
+    return await _page(request, ctx, build)
+
+
+@router.post("/login", response_model=None)
+async def login(request: Request, ctx: Ctx, token: Annotated[str, Form()],
+                next: Annotated[str, Form()] = "/team") -> Response:  # fmt: skip
+    """Check a token once and keep a signed session cookie (never the token) in the browser."""
+    client = request.client.host if request.client else "unknown"
+    if delay := ctx.slowdown.delay_s(client):
+        await asyncio.sleep(delay)
+
+    def check() -> Caller:
+        with ctx.db.session() as session:
+            return verify_token(session, ctx.site.secret, token.strip())
+
+    try:
+        caller = await run_in_threadpool(check)
+    except AuthError as err:
+        ctx.slowdown.failed(client)
+        return _render(request, ctx, "login.html", heading="Log in", next=next, message=str(err),
+                       status=HTTPStatus.UNAUTHORIZED)  # fmt: skip
+    target = next if next in ("/team", "/admin") else "/team"  # never an open redirect
+    response = RedirectResponse(target, status_code=HTTPStatus.SEE_OTHER)
+    response.set_cookie(SESSION_COOKIE, session_cookie(ctx.site.secret, caller.token_id), httponly=True,
+                        samesite="strict", secure=request.url.scheme == "https")  # fmt: skip
+    return response
+
+
+@router.post("/logout")
+async def logout() -> RedirectResponse:
+    """Forget the session cookie."""
+    response = RedirectResponse("/", status_code=HTTPStatus.SEE_OTHER)
+    response.delete_cookie(SESSION_COOKIE)
+    return response

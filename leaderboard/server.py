@@ -1,0 +1,143 @@
+"""The web process: the FastAPI application of a site, and `serve` (uvicorn plus scoring workers of their own).
+
+The web process validates uploads and reads the database; it never scores (workers do, in other processes) and
+never imports torch.
+"""
+
+import contextlib
+import logging
+import socket
+import subprocess
+import sys
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+from http import HTTPStatus
+from pathlib import Path
+
+import uvicorn
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from realim.leaderboard.api import router as api_router
+from realim.leaderboard.config import SiteError
+from realim.leaderboard.intake import Refused
+from realim.leaderboard.pages import router as pages_router
+from realim.leaderboard.scoring import Scorer
+from realim.leaderboard.site import Site
+from realim.leaderboard.store import Store
+from realim.leaderboard.web import Context
+
+from realim import __version__
+
+Echo = Callable[[str], None]
+log = logging.getLogger("realim.leaderboard")
+
+
+def create_app(site: Site) -> FastAPI:
+    """The application serving one site: the JSON API under /api/v1 and the pages."""
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        yield
+        ctx.db.dispose()
+
+    ctx = Context(site=site, db=site.database(), store=Store(site.store_dir),
+                  scorer=Scorer(site.config.dataset, site.secret))  # fmt: skip
+    app = FastAPI(
+        title=site.config.title,
+        version=__version__,
+        description="The Real-IM benchmark server: hidden-test submissions, a scoring queue and the boards.",
+        openapi_url="/api/v1/openapi.json",
+        docs_url="/api/v1/docs",
+        redoc_url=None,
+        lifespan=lifespan,
+    )
+    app.state.ctx = ctx
+
+    @app.exception_handler(Refused)
+    async def refused(_request: Request, exc: Refused) -> JSONResponse:
+        return JSONResponse({"detail": exc.message}, status_code=exc.status)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first.get("loc", ()))
+        return JSONResponse({"detail": f"{where}: {first.get('msg', 'invalid')}"},
+                            status_code=HTTPStatus.UNPROCESSABLE_ENTITY)  # fmt: skip
+
+    app.include_router(api_router)
+    app.include_router(pages_router)
+    return app
+
+
+@dataclass(frozen=True)
+class ServeOptions:
+    """How `serve` runs.
+
+    Attributes:
+        host: interface to bind.
+        port: port to bind (0: any free one).
+        workers: scoring worker processes started beside the web process.
+        poll_s: the workers' wait between looks at an empty queue.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    workers: int = 1
+    poll_s: float = 1.0
+
+
+def start_workers(site_root: Path, count: int, poll_s: float) -> list[subprocess.Popen[bytes]]:
+    """Start `count` worker processes (`realim leaderboard worker`), each logging to the site's logs folder."""
+    procs = []
+    for i in range(count):
+        log_file = (site_root / "logs" / f"worker-{i}.log").open("ab")
+        cmd = [sys.executable, "-m", "realim", "leaderboard", "worker", str(site_root), "--poll", str(poll_s)]
+        procs.append(subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT))
+        log_file.close()
+    return procs
+
+
+def stop_workers(procs: list[subprocess.Popen[bytes]], timeout_s: float = 10.0) -> None:
+    """Ask workers to stop (SIGTERM: they finish writing, never half a result), kill those that do not."""
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening socket on host:port (port 0: a free one; read it back with getsockname)."""
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as err:
+        sock.close()
+        msg = f"cannot listen on {host}:{port} ({err.strerror}); pick another --port"
+        raise SiteError(msg) from err
+    sock.listen(128)
+    return sock
+
+
+def serve(site: Site, options: ServeOptions, echo: Echo = print) -> None:
+    """Serve a site until interrupted, with its workers beside it.
+
+    Raises:
+        SiteError: the address cannot be bound.
+    """
+    sock = bind(options.host, options.port)
+    port = sock.getsockname()[1]
+    procs = start_workers(site.root, options.workers, options.poll_s)
+    try:
+        config = uvicorn.Config(create_app(site), log_level="info", access_log=True)
+        server = uvicorn.Server(config)
+        echo(f"serving {site.root} at http://{options.host}:{port}/ with {options.workers} worker(s); Ctrl-C stops")
+        server.run(sockets=[sock])
+    finally:
+        stop_workers(procs)
+        sock.close()
