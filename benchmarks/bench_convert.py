@@ -7,8 +7,10 @@ The recording (default rig jiang2024 at its real resolutions, default detector n
 DIR (default $REALIM_CACHE/bench-convert or ~/.cache/realim/bench-convert) and reused. Budgets (issue 4): at
 least 10x faster than real time, within 3x of iterating every message of the bag, peak memory under 2 GB.
 Iterating (with realim's reader, and with rosbags' AnyReader) and converting are timed in the same run;
-converting runs as the `realim convert` command in a fresh process, whose peak resident memory is read with
-resource.getrusage.
+converting runs as the `realim convert` command in a fresh process, whose own peak resident memory is read with
+os.wait4 (the simulator's processes that made the recording are not counted). The medians are warm (the bags
+in the page cache, as a second conversion finds them); one cold conversion and one cold iteration follow, with
+the page cache dropped first where the kernel allows it.
 """
 
 import argparse
@@ -17,7 +19,6 @@ import os
 import resource
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -25,7 +26,7 @@ from pathlib import Path
 
 from realim.converters.convert import find_recording
 
-from benchmarks.common import median_time
+from benchmarks.common import ProcessRun, drop_page_cache, median_time, run_process
 from realim.raw.bags import Recording
 from realim.roundtrip import compare_folders
 from realim.sim.recording import RawConfig, synth_raw
@@ -74,18 +75,9 @@ def cpu_s(who: int) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def convert_command(inputs: list[str], out: Path, extra: list[str]) -> tuple[float, float, float]:
-    """Run `realim convert` in a fresh process: (wall s, its CPU s, peak resident MB of any child so far)."""
-    cpu0 = cpu_s(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run(
-        [sys.executable, "-m", "realim", "convert", *inputs, "-o", str(out), "--quiet", *extra],
-        check=True,
-        capture_output=True,
-    )
-    wall = time.perf_counter() - t0
-    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # the largest child's peak so far
-    return wall, cpu_s(resource.RUSAGE_CHILDREN) - cpu0, peak_kb / 1024.0
+def convert_command(inputs: list[str], out: Path, extra: list[str]) -> ProcessRun:
+    """Run `realim convert` in a fresh process, measuring that process alone."""
+    return run_process([sys.executable, "-m", "realim", "convert", *inputs, "-o", str(out), "--quiet", *extra])
 
 
 def main() -> None:
@@ -107,13 +99,15 @@ def main() -> None:
         iterate_cpu = (cpu_s(resource.RUSAGE_SELF) - cpu0) / args.repeats
         rosbags_s, _ = median_time(lambda: iterate_rosbags(bags), args.repeats)
         decoded_s, _ = median_time(lambda: iterate_decoded(bags), args.repeats)
-        runs, cpus, peaks = [], [], []
-        for k in range(args.repeats):
-            wall, cpu, peak = convert_command([*map(str, bags), "--rtabmap", str(db)], Path(tmp) / f"c{k}", [])
-            runs.append(wall)
-            cpus.append(cpu)
-            peaks.append(peak)
-        convert_s, convert_cpu = statistics.median(runs), statistics.median(cpus)
+        inputs = [*map(str, bags), "--rtabmap", str(db)]
+        runs = [convert_command(inputs, Path(tmp) / f"c{k}", []) for k in range(args.repeats)]
+        convert_s, convert_cpu = statistics.median(r.wall_s for r in runs), statistics.median(r.cpu_s for r in runs)
+        dropped = drop_page_cache()
+        cold = convert_command(inputs, Path(tmp) / "cold", [])
+        drop_page_cache()
+        t0 = time.perf_counter()
+        iterate_all(bags)
+        iterate_cold_s = time.perf_counter() - t0
         accuracy = compare_folders(Path(tmp) / "c0", rec / "truth")
         jobs_dir = Path(tmp) / "jobs"
         jobs_dir.mkdir()
@@ -121,12 +115,9 @@ def main() -> None:
             (jobs_dir / name).mkdir()
             for p in [*bags, db]:
                 (jobs_dir / name / p.name).symlink_to(p)
-        one, _, _ = convert_command(
-            [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")], Path(tmp) / "j1", ["--jobs", "1"]
-        )
-        two, _, _ = convert_command(
-            [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")], Path(tmp) / "j2", ["--jobs", "2"]
-        )
+        pair = [str(jobs_dir / n) for n in ("a_f1_seq1", "b_f1_seq2")]
+        one = convert_command(pair, Path(tmp) / "j1", ["--jobs", "1"]).wall_s
+        two = convert_command(pair, Path(tmp) / "j2", ["--jobs", "2"]).wall_s
         shutil.rmtree(jobs_dir)
     print(
         f"convert of {duration:.0f} s of raw recording ({size_gb:.2f} GB of bags, {count} messages), 2 cores, "
@@ -141,7 +132,12 @@ def main() -> None:
     print(f"  convert / iterate          {convert_s / iterate_s:7.2f}     (budget <= 3)")
     print(f"  convert / iterate rosbags  {convert_s / rosbags_s:7.2f}")
     print(f"  convert / iterate+decode   {convert_s / decoded_s:7.2f}")
-    print(f"  peak memory (RSS)          {max(peaks):7.0f} MB  (budget < 2048 MB)")
+    print(f"  peak memory (RSS)          {max(r.peak_rss_mb for r in runs):7.0f} MB  (budget < 2048 MB; the convert "
+          "process alone)")  # fmt: skip
+    cold_note = "page cache dropped" if dropped else "page cache NOT dropped (not allowed here)"
+    print(
+        f"  cold: convert {cold.wall_s:.2f} s, iterate {iterate_cold_s:.2f} s ({cold_note}); the lines above are warm"
+    )
     print(f"  2 recordings, --jobs 1     {one:7.2f} s")
     print(f"  2 recordings, --jobs 2     {two:7.2f} s")
     a = accuracy
