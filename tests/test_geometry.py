@@ -15,11 +15,12 @@ from realim.geometry import (
     wrap_angle,
     yaw_of,
 )
+from realim.typing import NDArrayF64
 
 finite = st.floats(-50, 50, allow_nan=False)
 
 
-def random_T(seed: int) -> np.ndarray:
+def random_T(seed: int) -> NDArrayF64:
     rng = np.random.default_rng(seed)
     return se3(Rotation.random(random_state=seed).as_matrix(), rng.uniform(-10, 10, 3))
 

@@ -120,3 +120,42 @@ def test_a_reach_up_the_flow_is_caught(tmp_path: Path) -> None:
         "realim.sim.synth (sim)",
     ]
     assert realim_imports("realim.format.sequence", source) >= {"realim.maps", "realim.format"}
+
+
+def declared_all(path: Path) -> list[str] | None:
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
+            value = ast.literal_eval(node.value)
+            assert isinstance(value, list | tuple)
+            return [str(v) for v in value]
+    return None
+
+
+def defined_names(path: Path) -> set[str]:
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.add(node.id)
+        elif isinstance(node, ast.alias):
+            names.add((node.asname or node.name).split(".")[0])
+    return names
+
+
+# Alembic's migration scripts are loaded by file, not imported by name
+DECLARING = sorted(m for m in ALL if layer(m) != APPS and m != "realim" and ".migrations" not in m)
+
+
+@pytest.mark.parametrize("module", DECLARING)
+def test_every_module_declares_what_it_exports(module: str) -> None:
+    """A package's `__all__` lists exactly its submodules; a module's names only things it defines or imports."""
+    path = ALL[module]
+    exported = declared_all(path)
+    assert exported is not None, f"{module} declares no __all__"
+    if path.name == "__init__.py":
+        children = {p.stem for p in path.parent.glob("*.py") if p.stem != "__init__"}
+        children |= {p.parent.name for p in path.parent.glob("*/__init__.py")}
+        assert set(exported) == children, f"{module}.__all__ should list its modules {sorted(children)}"
+    else:
+        assert set(exported) <= defined_names(path), f"{module}.__all__ names what it does not define"

@@ -14,6 +14,7 @@ from realim.benchmark.protocol import MapValues, load_protocol
 from realim.format.maps import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from realim.format.sequence import PointCloud
 from realim.geometry import planar_pose
+from realim.typing import NDArrayF64, NDArrayFloat
 
 SPEC = load_protocol("realim-v1").local_map
 
@@ -28,7 +29,7 @@ def wall_cloud(y_m: float) -> PointCloud:
     return PointCloud(points_map=points, colors=np.zeros(points.shape, np.uint8))
 
 
-def brute_force_counts(points_map: np.ndarray, T: np.ndarray) -> np.ndarray:
+def brute_force_counts(points_map: NDArrayFloat, T: NDArrayF64) -> NDArrayF64:
     """Count each cell's occupied voxels with a plain loop over points."""
     n_z = round((SPEC.z_band_m[1] - SPEC.z_band_m[0]) / SPEC.voxel_m)
     occupied = set()

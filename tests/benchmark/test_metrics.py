@@ -4,13 +4,14 @@ import pytest
 from realim.benchmark.metrics import bootstrap_ci, collides, horizon_errors, path_errors, pose_errors
 from realim.benchmark.protocol import Horizon
 from realim.format.maps import FREE, OCCUPIED, OccupancyGrid
+from realim.typing import NDArrayF64, NDArrayFloat
 
 
-def skeletons(rng: np.random.Generator, w: int, f: int) -> np.ndarray:
+def skeletons(rng: np.random.Generator, w: int, f: int) -> NDArrayF64:
     return rng.normal(size=(w, f, 18, 3))
 
 
-def loop_pose_error(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+def loop_pose_error(pred: NDArrayFloat, gt: NDArrayFloat) -> NDArrayF64:
     out = np.zeros(pred.shape[:2])
     for i in range(pred.shape[0]):
         for t in range(pred.shape[1]):

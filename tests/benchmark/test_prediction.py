@@ -11,6 +11,7 @@ from realim.benchmark.prediction import Prediction, make_metadata, read_predicti
 from realim.benchmark.protocol import load_protocol
 from realim.errors import SubmissionError
 from realim.io import write_npz
+from realim.typing import NDArrayF32, NDArrayStr
 
 V1 = load_protocol("realim-v1")
 IDS = np.array([f"ha_f1_seq1.{i}" for i in range(6)])
@@ -55,25 +56,25 @@ def test_write_then_read_round_trip_with_samples(tmp_path: Path) -> None:
     assert back.samples is not None and back.samples.shape == (6, 3, 15, 18, 3) and back.metadata == meta
 
 
-def nan_root(a: np.ndarray) -> np.ndarray:
+def nan_root(a: NDArrayF32) -> NDArrayF32:
     a = a.copy()
     a[0, 0, 17] = np.nan
     return a
 
 
-def nan_limb(a: np.ndarray) -> np.ndarray:
+def nan_limb(a: NDArrayF32) -> NDArrayF32:
     a = a.copy()
     a[2, 3, 4, 1] = np.nan
     return a
 
 
-def inf(a: np.ndarray) -> np.ndarray:
+def inf(a: NDArrayF32) -> NDArrayF32:
     a = a.copy()
     a[1, 1, 1, 1] = np.inf
     return a
 
 
-def meta_with(**changes: object) -> np.ndarray:
+def meta_with(**changes: object) -> NDArrayStr:
     meta = make_metadata(protocol=V1, split="default", set_name="test", dataset={"name": "sim-im"}, method="t")
     meta.update(changes)
     return np.array(json.dumps(meta))

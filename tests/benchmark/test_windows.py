@@ -71,7 +71,7 @@ def test_window_starts_match_brute_force() -> None:
         assert window_starts(valid, length, stride).tolist() == brute
 
 
-def history_towards(yaw: float, speed: float) -> np.ndarray:
+def history_towards(yaw: float, speed: float) -> NDArrayF64:
     """One window of history walking straight along `yaw`, hips set for facing along it."""
     steps = np.arange(15)[:, None] * 0.2 * speed
     direction = np.array([np.cos(yaw), np.sin(yaw), 0.0])

@@ -16,7 +16,7 @@ from realim.format.validate import validate_path
 from realim.raw.rig import rig_to_dict
 
 
-def test_convert_files_and_folders(tmp_path: Path, tmp_path_factory) -> None:
+def test_convert_files_and_folders(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     rec = recording(tmp_path_factory, "formats")
     rig = tmp_path / "rig.yaml"
     rig.write_text(yaml.safe_dump(rig_to_dict(rig_of("formats"))), encoding="utf-8")
@@ -51,7 +51,7 @@ def test_convert_files_and_folders(tmp_path: Path, tmp_path_factory) -> None:
     assert validate_path(folder_out / SEQ) == [] and not (folder_out / SEQ / "keyframes").exists()
 
 
-def test_convert_usage_errors(tmp_path: Path, tmp_path_factory) -> None:
+def test_convert_usage_errors(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     rec = recording(tmp_path_factory, "formats")
     bag = next(rec.glob("*.bag"))
     runner = CliRunner()

@@ -16,11 +16,12 @@ from realim.models.baselines import (
     tune_kalman,
     zero_velocity,
 )
+from realim.typing import NDArrayF64, NDArrayFloat
 
 V1 = load_protocol("realim-v1")
 
 
-def straight_windows(n: int, speed: float, noise_m: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def straight_windows(n: int, speed: float, noise_m: float, seed: int = 0) -> tuple[NDArrayF64, NDArrayF64]:
     """Windows of a person walking straight at constant speed (5 Hz), with measurement noise on the history."""
     rng = np.random.default_rng(seed)
     t = np.arange(30) * 0.2
@@ -50,7 +51,7 @@ def test_kalman_filters_noise_that_constant_velocity_amplifies() -> None:
     history, future = straight_windows(400, 1.2, 0.03, seed=1)
     params = tune_kalman(history, future, 5.0)
 
-    def err(pred: np.ndarray) -> float:
+    def err(pred: NDArrayFloat) -> float:
         return float(np.linalg.norm(pred[..., ROOT, :2] - future[..., ROOT, :2], axis=-1).mean())
 
     assert err(kalman(history, 15, 5.0, params)) < 0.5 * err(constant_velocity(history, 15))

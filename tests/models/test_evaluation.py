@@ -5,11 +5,12 @@ from realim.benchmark.prediction import Prediction
 from realim.benchmark.protocol import load_protocol
 from realim.format.skeleton import ROOT
 from realim.models.evaluation import near_places, subset, turn_angle_deg, turning_windows
+from realim.typing import NDArrayF64
 
 V1 = load_protocol("realim-v1")
 
 
-def walk(turn_deg: float, speed: float = 1.2, turn_at: int = 20) -> np.ndarray:
+def walk(turn_deg: float, speed: float = 1.2, turn_at: int = 20) -> NDArrayF64:
     """A 30-frame 5 Hz walk along +x that turns by `turn_deg` at frame `turn_at`, (30, 18, 3) in map."""
     heading = np.where(np.arange(30) < turn_at, 0.0, np.radians(turn_deg))
     step = speed * 0.2 * np.stack([np.cos(heading), np.sin(heading)], axis=-1)

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 
 from realim.benchmark.inputs import MapVariant
 from realim.benchmark.prediction import read_prediction
@@ -18,7 +18,7 @@ from realim.models.config import load_config
 from realim.models.predictor import input_protocol, predict_checkpoint
 
 
-def run(*args: object):
+def run(*args: object) -> Result:
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 

@@ -31,10 +31,18 @@ def short(epochs: int = 2) -> ModelConfig:
     )
 
 
-def request(sim_dataset: Path, out: Path, kind: ModelKind = ModelKind.PATHNET_GRU, **kw: object) -> TrainRequest:
-    fields = {"kind": kind, "config": short(), "protocol": V1, "dataset": sim_dataset, "split": "default",
-              "out": out, "device": "cpu", **kw}  # fmt: skip
-    return TrainRequest(**fields)  # type: ignore[arg-type]
+def request(
+    sim_dataset: Path,
+    out: Path,
+    kind: ModelKind = ModelKind.PATHNET_GRU,
+    *,
+    config: ModelConfig | None = None,
+    resume: bool = False,
+    pathnet_from: Path | None = None,
+) -> TrainRequest:
+    """A CPU run on the default split of `sim_dataset`, with `short()` unless another config is given."""
+    return TrainRequest(kind=kind, config=short() if config is None else config, protocol=V1, dataset=sim_dataset,
+                        split="default", out=out, resume=resume, pathnet_from=pathnet_from, device="cpu")  # fmt: skip
 
 
 def test_a_tiny_training_run_overfits_a_handful_of_windows(sim_dataset: Path) -> None:
@@ -51,7 +59,7 @@ def test_a_tiny_training_run_overfits_a_handful_of_windows(sim_dataset: Path) ->
         terms = loss_terms(model, data, config.loss, train_pathnet=True)
         loss = weighted_sum(terms, config.loss)
         optimizer.zero_grad()
-        loss.backward()
+        loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
         optimizer.step()
         schedule.step()
         losses.append(loss.item())

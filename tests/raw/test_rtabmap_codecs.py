@@ -3,6 +3,7 @@ import zlib
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -26,7 +27,7 @@ from realim.raw.rtabmap.codecs import (
 )
 
 
-def reference_rvl(depth: np.ndarray) -> bytes:
+def reference_rvl(depth: npt.NDArray[np.uint16]) -> bytes:
     """A line-by-line port of rtabmap's RvlCodec::CompressRVL (corelib/src/rvl_codec.cpp), as the oracle."""
     flat = [int(v) for v in np.asarray(depth, np.uint16).ravel()]
     words: list[int] = []
@@ -78,7 +79,7 @@ def reference_rvl(depth: np.ndarray) -> bytes:
         elements=st.one_of(st.just(0), st.integers(0, 65535)),
     )
 )
-def test_rvl_matches_rtabmaps_codec_and_round_trips(depth: np.ndarray) -> None:
+def test_rvl_matches_rtabmaps_codec_and_round_trips(depth: npt.NDArray[np.uint16]) -> None:
     blob = rvl_encode(depth)
     assert blob == reference_rvl(depth)
     assert np.array_equal(rvl_decode(blob), depth)

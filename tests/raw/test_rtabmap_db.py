@@ -31,7 +31,9 @@ def test_clean_database(formats_recording: Path) -> None:
         links = db.links()
         assert db.count("Link") == 2 * links.types.size  # stored both ways, counted once
         assert set(links.types.tolist()) <= {0, 1}
-        ids, T_opt = db.optimized_poses()
+        optimized = db.optimized_poses()
+        assert optimized is not None  # a clean shutdown stores them
+        ids, T_opt = optimized
         assert np.array_equal(ids, nodes.ids)
         T_true = interpolate_poses(nodes.stamp_s, truth.robot.t, truth.robot.T_map_base)
         assert np.linalg.norm(T_opt[:, :3, 3] - T_true[:, :3, 3], axis=1).max() < 0.02
@@ -42,7 +44,8 @@ def test_clean_database(formats_recording: Path) -> None:
         (cal,) = db.first_calibration()
         assert (cal.width, cal.height) == (rig_of("formats").front.width, rig_of("formats").front.height)
         frames = list(db.keyframes(nodes.ids[:2]))
-        assert frames[0].rgb.shape == (cal.height, cal.width, 3) and frames[0].depth_m.max() > 0.5
+        rgb = frames[0].rgb
+        assert rgb is not None and rgb.shape == (cal.height, cal.width, 3) and frames[0].depth_m.max() > 0.5
     with sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True) as con:
         cells = con.execute("SELECT obstacle_cells FROM Data WHERE obstacle_cells IS NOT NULL LIMIT 1").fetchone()[0]
         assert uncompress_data(cells).shape[2] == 3  # local grids are point lists (x, y, z) in base

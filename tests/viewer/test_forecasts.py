@@ -31,9 +31,11 @@ def test_per_window_errors_match_the_truth(sim_dataset: Path, baseline_files: di
     np.testing.assert_allclose(zero.path_mm[:, col], moved, rtol=1e-5, atol=1e-3)
     # the per-window errors average to what `realim score` reports
     scored = score_file(baseline_files["cv"], open_dataset(sim_dataset), "default", "test", PROTOCOL)
+    cv_pose_mm, scored_pose_mm = fc.files[0].pose_mm, scored["pose_mm"]
+    assert cv_pose_mm is not None and scored_pose_mm is not None  # cv forecasts every joint
     for k, label in enumerate(fc.labels):
         assert np.nanmean(fc.files[0].path_mm[:, k]) == pytest.approx(scored["path_mm"][label], abs=1e-3)
-        assert np.nanmean(fc.files[0].pose_mm[:, k]) == pytest.approx(scored["pose_mm"][label], abs=1e-3)
+        assert np.nanmean(cv_pose_mm[:, k]) == pytest.approx(scored_pose_mm[label], abs=1e-3)
 
 
 def test_window_presents_are_the_last_history_stamps(sim_dataset: Path, baseline_files: dict[str, Path]) -> None:

@@ -56,10 +56,11 @@ def test_the_command_prints_its_address_serves_the_scene_and_stops_on_ctrl_c(sim
         stderr=subprocess.PIPE,
         text=True,
     )
+    assert proc.stdout is not None  # stdout=PIPE
     try:
         ready, _, _ = select.select([proc.stdout], [], [], 60.0)
         assert ready, "realim view printed nothing within 60 s"
-        line = proc.stdout.readline()  # type: ignore[union-attr]
+        line = proc.stdout.readline()
         match = re.search(r"at (http://127\.0\.0\.1:(\d+)/) · Ctrl-C stops", line)
         assert match, line
         with Probe.open(match[1]) as probe:
@@ -114,12 +115,12 @@ def test_static_exports_hold_the_scene_and_its_timeline(
 def test_an_interrupted_export_leaves_nothing(
     sim_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from realim.viewer import export
+    from realim.viewer.nodes import SequenceNodes  # the class the export drives
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(export.SequenceNodes, "show_frame", interrupt)
+    monkeypatch.setattr(SequenceNodes, "show_frame", interrupt)
     result = run(sim_dataset, "--export", tmp_path / "cut.html")
     assert result.exit_code == 130 and list(tmp_path.iterdir()) == []
 

@@ -16,6 +16,7 @@ from viser import _messages
 from realim.format.dataset import open_dataset
 from realim.format.sequence import SequenceReader
 from realim.format.skeleton import ROOT
+from realim.typing import NDArrayFloat
 from realim.viewer.app import ViewerApp, ViewerConfig, open_viewer
 from realim.viewer.nodes import skeleton_frames
 from realim.viewer.palette import height_colors
@@ -40,7 +41,7 @@ def open_app(free_port: Callable[[], int]) -> Iterator[Opener]:
         app.stop()
 
 
-def points(message_props: dict[str, Any], key: str = "points") -> np.ndarray:
+def points(message_props: dict[str, Any], key: str = "points") -> NDArrayFloat:
     return np.asarray(message_props[key]).reshape(-1, 2, 3) if key == "points" else np.asarray(message_props[key])
 
 
@@ -92,6 +93,7 @@ def test_the_scene_arrives_with_cloud_map_skeleton_robot_and_forecasts(
     np.testing.assert_array_equal(cloud["colors"].reshape(-1, 3), reader.cloud.colors)
     png = nodes["/map/occupancy"]["props"]
     image = cv2.imdecode(np.frombuffer(png["_data"], dtype=np.uint8), cv2.IMREAD_COLOR)
+    assert image is not None, "the occupancy texture is not a decodable PNG"
     np.testing.assert_array_equal(image[..., ::-1], ground_texture(reader.grid).image)
     np.testing.assert_array_equal(
         points(nodes["/map/person/bones"]["props"]), bone_segments(reader.human.joints_map[0])
@@ -260,7 +262,9 @@ def test_keyframes_of_both_cameras_show_in_the_panel(open_app: Opener, sim_datas
         if m["type"] == "GuiUpdateMessage" and "_data" in m["updates"]
     ]
     assert len(images) == 1  # only the rear camera's nearest keyframe changed
-    rgb = cv2.imdecode(np.frombuffer(images[0], dtype=np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    decoded = cv2.imdecode(np.frombuffer(images[0], dtype=np.uint8), cv2.IMREAD_COLOR)
+    assert decoded is not None, "the keyframe update is not a decodable image"
+    rgb = decoded[..., ::-1]
     assert rgb.shape == (60, 80, 3) and rgb[..., 2].mean() > 200 and rgb[..., 0].mean() < 40  # the blue one
 
 

@@ -12,6 +12,7 @@ from click.testing import CliRunner
 from realim.cli import cli
 from realim.format.maps import OccupancyGrid
 from realim.format.sequence import SequenceReader
+from realim.typing import NDArrayBool, NDArrayInt, NDArrayU8
 from realim.viewer.app import ViewerConfig, open_viewer
 from realim.viewer.browser import Page, chromium, chromium_available
 from realim.viewer.palette import FREE_SHADE, HISTORY_RGB, OCCUPIED_SHADE, PERSON_RGB, UNKNOWN_SHADE
@@ -32,20 +33,22 @@ def page() -> Iterator[Page]:
         yield tab
 
 
-def rgb_of(png: Path) -> np.ndarray:
-    return cv2.imread(str(png), cv2.IMREAD_COLOR)[..., ::-1].astype(np.int16)
+def rgb_of(png: Path) -> NDArrayInt:
+    bgr = cv2.imread(str(png), cv2.IMREAD_COLOR)
+    assert bgr is not None, f"{png} is not a readable image"
+    return bgr[..., ::-1].astype(np.int16)
 
 
-def near(pixels: np.ndarray, rgb: tuple[int, ...] | np.ndarray, tol: int) -> np.ndarray:
+def near(pixels: NDArrayInt, rgb: tuple[int, ...] | NDArrayInt, tol: int) -> NDArrayBool:
     return np.abs(pixels - np.asarray(rgb, dtype=np.int16)).max(axis=-1) <= tol
 
 
-def scene_of(png: Path) -> np.ndarray:
+def scene_of(png: Path) -> NDArrayInt:
     """The 3D view's pixels (left of the panel), (P, 3)."""
     return rgb_of(png)[:, :PANEL_X].reshape(-1, 3)
 
 
-def cloud_share(scene: np.ndarray, colors: np.ndarray) -> float:
+def cloud_share(scene: NDArrayInt, colors: NDArrayU8) -> float:
     """Fraction of pixels showing one of the cloud's tinted (not grey) colours."""
     tinted = np.unique(colors.astype(np.int16)[np.ptp(colors.astype(np.int16), axis=1) >= 12], axis=0)
     on_cloud = np.zeros(len(scene), dtype=bool)
@@ -88,11 +91,11 @@ def test_the_live_viewer_shows_cloud_map_skeleton_and_forecast(
         app.stop()
 
 
-def occupied_in(png: Path) -> np.ndarray:
+def occupied_in(png: Path) -> NDArrayBool:
     return near(map_view(png), (OCCUPIED_SHADE,) * 3, 12)
 
 
-def map_view(png: Path) -> np.ndarray:
+def map_view(png: Path) -> NDArrayInt:
     """The 3D view below and right of the toast, left of the panel."""
     return rgb_of(png)[TOAST[0] :, TOAST[1] : PANEL_X]
 

@@ -7,6 +7,7 @@ from realim.format.camera import PinholeCamera
 from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import DRAW_BONES, ROOT
 from realim.geometry import planar_pose, se3
+from realim.typing import NDArrayF32, NDArrayFloat
 from realim.viewer.palette import (
     FREE_SHADE,
     OCCUPIED_SHADE,
@@ -30,7 +31,7 @@ from realim.viewer.scene import (
 )
 
 
-def skeleton(rng: np.random.Generator, n: int = 1) -> np.ndarray:
+def skeleton(rng: np.random.Generator, n: int = 1) -> NDArrayF32:
     return rng.normal(size=(n, 18, 3)).astype(np.float32) + np.array([40.0, 20.0, 1.0], dtype=np.float32)
 
 
@@ -107,7 +108,7 @@ def test_big_maps_are_block_reduced_and_an_occupied_cell_survives() -> None:
     assert tex.size_xy_m == pytest.approx((9 * 3 * 0.05, 4 * 3 * 0.05))
 
 
-def quat_rotate(wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+def quat_rotate(wxyz: NDArrayFloat, v: NDArrayFloat) -> NDArrayFloat:
     w, xyz = wxyz[0], wxyz[1:]
     return v + 2.0 * np.cross(xyz, np.cross(xyz, v) + w * v)
 

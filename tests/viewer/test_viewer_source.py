@@ -36,7 +36,7 @@ def test_the_view_holds_the_file_cloud_and_the_robot_at_the_human_stamps(sim_dat
     folder = sim_dataset / open_dataset(sim_dataset).sequence_ids[0]
     view = load_view(folder)
     reader = SequenceReader(folder)
-    pcd = o3d.t.io.read_point_cloud(str(folder / "cloud.ply"))  # an independent reader of the same file
+    pcd = o3d.t.io.read_point_cloud(folder / "cloud.ply")  # an independent reader of the same file
     np.testing.assert_array_equal(view.cloud.points_map, pcd.point.positions.numpy())
     np.testing.assert_array_equal(view.cloud.colors, pcd.point.colors.numpy())
     assert view.cloud_stride == 1 and view.cloud_total == len(view.cloud.points_map)
