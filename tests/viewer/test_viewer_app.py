@@ -163,7 +163,8 @@ def test_picking_a_window_draws_its_forecast_and_moves_the_timeline(
     present_frame = app.view.timeline.frame_at(float(fc.present_s[worst]))
     assert app.panel.frame.value == present_frame
     np.testing.assert_allclose(app.view.joints_map[present_frame, ROOT], fc.history[worst, -1, ROOT], atol=0.02)
-    assert f"{fc.files[0].path_mm[worst, 0]:.0f}" in app.panel.windows.errors.content  # type: ignore[union-attr]
+    assert app.panel.windows is not None  # prediction files give the panel its windows section
+    assert f"{fc.files[0].path_mm[worst, 0]:.0f}" in app.panel.windows.errors.content
 
 
 def test_layers_colour_modes_and_the_sequence_picker(open_app: Opener, sim_dataset: Path) -> None:
