@@ -1,8 +1,9 @@
 """Rig profiles: a robot's cameras, topics, message types, frames and rates (realim/raw/rigs/*.yaml).
 
-A profile is validated by schemas/rig.schema.json. The simulator records exactly a profile's topics with its
-intrinsics and mounts; the converter takes topic names and roles from it and reads intrinsics and extrinsics
-from the recording itself (camera_info, /tf_static).
+A profile is validated by schemas/rig.schema.json. It is the one definition of a rig: Sim-IM's cameras are a
+profile's cameras (the default, jiang2024, unless told otherwise), so the simulator renders with exactly a
+profile's intrinsics (distortion included) and mounts and records exactly its topics; the converter takes topic
+names and roles from it and reads intrinsics and extrinsics from the recording itself (camera_info, /tf_static).
 """
 
 import dataclasses
@@ -13,13 +14,18 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Final
 
+import numpy as np
 import yaml
 
 from realim.errors import ConvertError
-from realim.format.camera import PinholeCamera
+from realim.format.camera import MountedCamera, PinholeCamera
+from realim.geometry import rot_z, se3
 from realim.schema import schema_errors
+from realim.typing import NDArrayF64
 
 DEFAULT_RIG: Final = "jiang2024"
+# Optical frame of a level camera looking along base +x: optical z = base x, x = -base y, y = -base z.
+_R_BASE_LEVEL_OPTICAL: Final = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 @unique
@@ -63,14 +69,51 @@ class Intrinsics:
     distortion: tuple[float, float, float, float, float]
 
 
+def _rot_x(angle_rad: float) -> NDArrayF64:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 @dataclass(frozen=True)
 class Mount:
-    """Where the simulator puts a camera's colour optical centre on `base_link` (see realim.sim.robot.CameraMount)."""
+    """Where a camera's colour optical centre sits on `base_link` (what the simulator builds; a recording's
+    /tf_static says it for real).
+
+    The mount is built as: a level camera looking along base +x, turned by `yaw_deg` about base +z, tilted up by
+    `tilt_up_deg` about its own x (right) axis, then rolled by `roll_deg` about its optical axis (+90 mounts the
+    sensor in portrait, image columns running down the world).
+
+    Attributes:
+        xyz_m: optical centre in `base_link`, metres.
+        yaw_deg: 0 looks forward, 180 backward.
+        tilt_up_deg: optical axis raised above the horizontal.
+        roll_deg: rotation about the optical axis.
+
+    Raises:
+        ConvertError: a value is not finite (YAML allows .inf and .nan, the schema does not see them).
+    """
 
     xyz_m: tuple[float, float, float]
     yaw_deg: float
     tilt_up_deg: float
     roll_deg: float
+
+    def __post_init__(self) -> None:
+        values = (*self.xyz_m, self.yaw_deg, self.tilt_up_deg, self.roll_deg)
+        if not all(math.isfinite(v) for v in values):
+            msg = f"rig mount {values}: every value must be finite"
+            raise ConvertError(msg)
+
+    @property
+    def T_base_optical(self) -> NDArrayF64:
+        """(4, 4) the colour optical frame (z forward, x right, y down) -> `base_link`, metres."""
+        R = (
+            rot_z(math.radians(self.yaw_deg))
+            @ _R_BASE_LEVEL_OPTICAL
+            @ _rot_x(math.radians(self.tilt_up_deg))
+            @ rot_z(math.radians(self.roll_deg))
+        )
+        return se3(R, np.asarray(self.xyz_m, dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -125,9 +168,14 @@ class CameraSpec:
 
     @property
     def camera(self) -> PinholeCamera:
-        """The colour camera model (also the aligned depth's)."""
+        """The colour camera model (also the aligned depth's), distortion included."""
         k = self.intrinsics
         return PinholeCamera(self.width, self.height, k.fx, k.fy, k.cx, k.cy, k.distortion)
+
+    @property
+    def mounted(self) -> MountedCamera:
+        """The camera as a sequence records it (`cameras` in sequence.json): its model and its mount."""
+        return MountedCamera(camera=self.camera, T_base_optical=self.mount.T_base_optical)
 
     def frame(self, stream: str) -> str:
         """realsense-ros frame id, e.g. frame("link") -> "cam_rear_link", frame("color_optical") -> "..._frame"."""
@@ -161,6 +209,21 @@ class KeypointSpec:
 
 
 @dataclass(frozen=True)
+class BaseSpec:
+    """The mobile base: what a planner needs to drive it (profile field `base`; the follow-ahead task uses it).
+
+    Attributes:
+        footprint_radius_m: radius of the disc that covers the base on the floor, metres.
+        v_max_mps: top forward speed, m/s (the base drives forward only).
+        w_max_rad_s: top turn rate, rad/s.
+    """
+
+    footprint_radius_m: float
+    v_max_mps: float
+    w_max_rad_s: float
+
+
+@dataclass(frozen=True)
 class RigProfile:
     """A robot's sensors as its recordings show them (schemas/rig.schema.json).
 
@@ -181,6 +244,7 @@ class RigProfile:
         tf_rate_hz: rate of map -> odom on /tf.
         keyframe_rate_hz: rtabmap keyframe (node) rate the simulator writes.
         rtabmap_parameters: rtabmap settings (Info.parameters of the simulated database).
+        base: the mobile base's footprint and limits, or None where the profile does not give them.
     """
 
     name: str
@@ -199,6 +263,7 @@ class RigProfile:
     tf_rate_hz: float
     keyframe_rate_hz: float
     rtabmap_parameters: dict[str, str]
+    base: BaseSpec | None = None
 
     def __post_init__(self) -> None:
         if self.front.role is not CameraRole.SLAM or self.rear.role is not CameraRole.PERSON:
@@ -244,6 +309,12 @@ def _camera(name: str, d: dict[str, Any]) -> CameraSpec:
     )
 
 
+def _base(d: dict[str, Any] | None) -> BaseSpec | None:
+    if d is None:
+        return None
+    return BaseSpec(float(d["footprint_radius_m"]), float(d["v_max_mps"]), float(d["w_max_rad_s"]))
+
+
 def _topic(d: dict[str, Any]) -> TopicSpec:
     return TopicSpec(d["topic"], float(d["rate_hz"]), d.get("child_frame", ""))
 
@@ -284,6 +355,7 @@ def rig_from_dict(doc: Any, where: str = "rig") -> RigProfile:
         tf_rate_hz=float(doc["tf"]["rate_hz"]),
         keyframe_rate_hz=float(doc["rtabmap"]["keyframe_rate_hz"]),
         rtabmap_parameters=dict(doc["rtabmap"]["parameters"]),
+        base=_base(doc.get("base")),
     )
 
 
@@ -407,4 +479,5 @@ def rig_to_dict(rig: RigProfile) -> dict[str, Any]:
         "grid_map": {"topic": rig.grid_map.topic, "rate_hz": rig.grid_map.rate_hz},
         "tf": {"topic": rig.tf_topic, "static_topic": rig.tf_static_topic, "rate_hz": rig.tf_rate_hz},
         "rtabmap": {"keyframe_rate_hz": rig.keyframe_rate_hz, "parameters": dict(rig.rtabmap_parameters)},
+        **({"base": dataclasses.asdict(rig.base)} if rig.base is not None else {}),
     }

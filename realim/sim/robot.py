@@ -1,9 +1,12 @@
-"""The follow-ahead robot of Sim-IM: a unicycle that drives ahead of the walker, and its cameras' geometry.
+"""The follow-ahead robot of Sim-IM: a unicycle that drives ahead of the walker, and what its cameras see.
 
 The robot tracks a reference point about `lead_m` ahead of the person along the person's own future path (the
 simulator knows it), so it stays in the corridor and turns with them. When the person is about to turn back,
 the reference veers aside, folds back past them and ends up ahead on their way back: the robot turns
 around and passes the person before they reach the turning point (docs/sim/walkers-and-robot.md).
+
+The cameras are a rig profile's (`realim.raw.rig`, default `SIM_IM_RIG`, the jiang2024 profile), so the truth
+sequences, the raw recordings and the converter all read one definition of them.
 """
 
 import math
@@ -14,10 +17,10 @@ import numpy as np
 from scipy import ndimage
 
 from realim.errors import SimError
-from realim.format.camera import MountedCamera, PinholeCamera
 from realim.format.maps import OCCUPIED_THRESH, OccupancyGrid
 from realim.format.sequence import PoseSource, RobotTrack
-from realim.geometry import invert, planar_pose, rot_z, se3, transform_points, wrap_angle
+from realim.geometry import invert, planar_pose, transform_points, wrap_angle
+from realim.raw.rig import DEFAULT_RIG, CameraSpec, load_rig
 from realim.sim.params import check_finite_nonnegative, check_positive
 from realim.sim.planner import PlanningGraph, build_planning_graph, node_path
 from realim.sim.walker import STEP_M, Walk, smooth_noise
@@ -49,94 +52,8 @@ _SLIDE_LEAN: Final = 0.3  # and leans away from it by this fraction of its speed
 _AVOID_BAND_M: Final = 0.8  # within this of the keep-out radius, the robot steers around the person
 _KEEP_OUT_GAIN_PER_S: Final = 2.0
 
-# Optical frame of a level camera looking along base +x: optical z = base x, x = -base y, y = -base z.
-_R_BASE_LEVEL_OPTICAL: Final = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-
-
-def _rot_x(angle_rad: float) -> NDArrayF64:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-@dataclass(frozen=True)
-class CameraMount:
-    """A camera on the robot: its intrinsics and where it sits on `base_link`.
-
-    The mount is built as: a level camera looking along base +x, turned by `yaw_rad` about base +z, tilted up
-    by `tilt_up_rad` about its own x (right) axis, then rolled by `roll_rad` about its optical axis.
-
-    Attributes:
-        camera: intrinsics of the stream, as the driver reports them (unrotated sensor width x height).
-        xyz_base_m: optical centre in `base_link`, metres.
-        yaw_rad: 0 looks forward, pi backward.
-        tilt_up_rad: optical axis raised above the horizontal.
-        roll_rad: rotation about the optical axis; +pi/2 mounts the sensor in portrait with image columns (u)
-            running downward in the world, so the long side of the image is vertical.
-        depth_max_m: depth beyond which the stream gives no depth (keypoints there cannot be lifted to 3D).
-    """
-
-    camera: PinholeCamera
-    xyz_base_m: tuple[float, float, float]
-    yaw_rad: float
-    tilt_up_rad: float
-    roll_rad: float
-    depth_max_m: float
-
-    def __post_init__(self) -> None:
-        pose = (*self.xyz_base_m, self.yaw_rad, self.tilt_up_rad, self.roll_rad)
-        if not (self.depth_max_m > 0 and all(math.isfinite(v) for v in pose)):
-            msg = f"camera mount: pose {pose} must be finite and depth_max_m {self.depth_max_m!r} positive"
-            raise SimError(msg)
-
-    @property
-    def T_base_optical(self) -> NDArrayF64:
-        """(4, 4) transform from the camera's optical frame (z forward, x right, y down) into `base_link`."""
-        R = rot_z(self.yaw_rad) @ _R_BASE_LEVEL_OPTICAL @ _rot_x(self.tilt_up_rad) @ rot_z(self.roll_rad)
-        return se3(R, np.asarray(self.xyz_base_m))
-
-    @property
-    def mounted(self) -> MountedCamera:
-        """The camera as a sequence records it."""
-        return MountedCamera(camera=self.camera, T_base_optical=self.T_base_optical)
-
-
-# The paper's rig: rear RealSense D435 colour 1280x720 @ 30 Hz, portrait, 5 deg up, facing back (depth clipped
-# at 6 m); front D455 colour 640x480 facing forward. Intrinsics are typical factory values; heights are estimates.
-REAR_D435: Final = CameraMount(
-    camera=PinholeCamera(width=1280, height=720, fx=910.0, fy=910.0, cx=640.0, cy=360.0),
-    xyz_base_m=(-0.25, 0.0, 1.0), yaw_rad=math.pi, tilt_up_rad=math.radians(5.0), roll_rad=math.pi / 2,
-    depth_max_m=6.0,
-)  # fmt: skip
-FRONT_D455: Final = CameraMount(
-    camera=PinholeCamera(width=640, height=480, fx=385.0, fy=385.0, cx=320.0, cy=240.0),
-    xyz_base_m=(0.25, 0.0, 1.2), yaw_rad=0.0, tilt_up_rad=0.0, roll_rad=0.0, depth_max_m=10.0,
-)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class RigGeometry:
-    """The cameras of the Sim-IM robot.
-
-    Attributes:
-        rear: the camera that watches the person (D435, portrait).
-        front: the camera that maps and localises (D455).
-    """
-
-    rear: CameraMount = REAR_D435
-    front: CameraMount = FRONT_D455
-
-    @property
-    def T_base_rear_optical(self) -> NDArrayF64:
-        """(4, 4) rear colour optical frame -> `base_link`."""
-        return self.rear.T_base_optical
-
-    @property
-    def T_base_front_optical(self) -> NDArrayF64:
-        """(4, 4) front colour optical frame -> `base_link`."""
-        return self.front.T_base_optical
-
-
-SIM_IM_RIG: Final = RigGeometry()
+# Sim-IM's robot carries the cameras of the default rig profile (realim/raw/rigs/jiang2024.yaml): its one definition.
+SIM_IM_RIG: Final = load_rig(DEFAULT_RIG)
 
 
 @dataclass(frozen=True)
@@ -545,13 +462,13 @@ def person_points_map(
     return np.stack([root, mid + shoulder_half_width_m * left, mid - shoulder_half_width_m * left], axis=1)
 
 
-def points_in_view(robot: RobotTrack, points_map: NDArrayFloat, *, mount: CameraMount = REAR_D435) -> NDArrayBool:
+def points_in_view(robot: RobotTrack, points_map: NDArrayFloat, *, camera: CameraSpec = SIM_IM_RIG.rear) -> NDArrayBool:
     """Which points a robot camera sees: in front, inside the image, within depth range (no occlusion test).
 
     Args:
         robot: the robot track.
         points_map: (M, K, 3) points in `map` per robot frame, metres; NaN points are never seen.
-        mount: the camera.
+        camera: the rig camera (its model with distortion, mount and depth range).
 
     Returns:
         (M, K) True where seen.
@@ -563,44 +480,46 @@ def points_in_view(robot: RobotTrack, points_map: NDArrayFloat, *, mount: Camera
     if pts.ndim != 3 or pts.shape[0] != robot.t.size or pts.shape[2] != 3:
         msg = f"points_map has shape {pts.shape}; expected ({robot.t.size}, K, 3), one row per robot pose"
         raise SimError(msg)
-    T_optical_map = invert(robot.T_map_base @ mount.T_base_optical)
+    T_optical_map = invert(robot.T_map_base @ camera.mount.T_base_optical)
     cam = transform_points(T_optical_map, pts)
-    _, seen = mount.camera.project(cam)
-    return np.asarray(seen & (cam[..., 2] <= mount.depth_max_m))
+    _, seen = camera.camera.project(cam)
+    return np.asarray(seen & (cam[..., 2] <= camera.depth_max_m))
 
 
-def fraction_in_view(robot: RobotTrack, points_map: NDArrayFloat, *, mount: CameraMount = REAR_D435) -> NDArrayF64:
+def fraction_in_view(
+    robot: RobotTrack, points_map: NDArrayFloat, *, camera: CameraSpec = SIM_IM_RIG.rear
+) -> NDArrayF64:
     """Per-frame fraction of points a robot camera sees (see `points_in_view`).
 
     Args:
         robot: the robot track.
         points_map: (M, K, 3) points in `map` per robot frame, metres.
-        mount: the camera (default the rear D435).
+        camera: the rig camera (default Sim-IM's rear D435).
 
     Returns:
         (M,) fraction in [0, 1].
     """
-    return np.asarray(points_in_view(robot, points_map, mount=mount).mean(axis=1))
+    return np.asarray(points_in_view(robot, points_map, camera=camera).mean(axis=1))
 
 
 def person_in_view(
-    robot: RobotTrack, walk: Walk, *, mount: CameraMount = REAR_D435, grid: OccupancyGrid | None = None
+    robot: RobotTrack, walk: Walk, *, camera: CameraSpec = SIM_IM_RIG.rear, grid: OccupancyGrid | None = None
 ) -> NDArrayBool:
     """Per frame, whether the camera sees the person: root and both shoulders in view and in depth range.
 
     Args:
         robot: the robot track, at the walk's times.
         walk: the walk.
-        mount: the camera (default the rear D435).
+        camera: the rig camera (default Sim-IM's rear D435).
         grid: if given, the line of sight from the camera to the root must also cross no occupied cell.
 
     Returns:
         (N,) True where the person is seen.
     """
-    seen = points_in_view(robot, person_points_map(walk), mount=mount).all(axis=1)
+    seen = points_in_view(robot, person_points_map(walk), camera=camera).all(axis=1)
     if grid is None:
         return np.asarray(seen)
-    cam_xy = (robot.T_map_base @ mount.T_base_optical)[:, :2, 3]
+    cam_xy = (robot.T_map_base @ camera.mount.T_base_optical)[:, :2, 3]
     u = np.linspace(0.0, 1.0, 32)
     ray = cam_xy[:, None, :] + u[None, :, None] * (walk.root_xy_m - cam_xy)[:, None, :]
     blocked = (grid.value_at(ray) >= OCCUPIED_THRESH * 100).any(axis=1)

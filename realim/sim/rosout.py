@@ -396,3 +396,40 @@ class McapSink:
         self.writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish has no annotations
         self.stream.close()
         return [self.path]
+
+
+def open_sinks(
+    folder: Path,
+    stem: str,
+    bag_prefix: str,
+    formats: tuple[BagFormat, ...],
+    *,
+    compression: Compression = Compression.NONE,
+    split_bytes: int = 0,
+    unindexed_last: bool = False,
+) -> dict[RosVersion, list[Sink]]:
+    """One sink per container format, grouped by the ROS serialisation they take (each message is serialised
+    once per version).
+
+    Args:
+        folder: the recording folder.
+        stem: name of the MCAP file (`<stem>.mcap`) and rosbag2 folders (`<stem>_ros2_sqlite3`, `<stem>_ros2_mcap`).
+        bag_prefix: ROS1 bag name before `.bag` (`rosbag record` naming: `<id>_<UTC start>`).
+        formats: the containers.
+        compression: ROS1 chunk compression.
+        split_bytes: split ROS1 bags every this many bytes of messages (0: one bag).
+        unindexed_last: leave the last ROS1 bag unfinished.
+    """
+    out: dict[RosVersion, list[Sink]] = {}
+    for fmt in formats:
+        sink: Sink
+        if fmt is BagFormat.ROS1:
+            sink = Ros1BagSink(
+                folder, bag_prefix, compression=compression, split_bytes=split_bytes, unindexed_last=unindexed_last
+            )
+        elif fmt is BagFormat.MCAP:
+            sink = McapSink(folder / f"{stem}.mcap")
+        else:
+            sink = Ros2BagSink(folder / f"{stem}_{fmt.value.replace('-', '_')}", mcap=fmt is BagFormat.ROS2_MCAP)
+        out.setdefault(fmt.ros, []).append(sink)
+    return out

@@ -13,6 +13,7 @@ from realim.errors import SimError
 from realim.format.dataset import dataset_writer
 from realim.format.sequence import HumanTrack, PointCloud, PoseSource, RobotTrack, Sequence, SequenceMeta, Style
 from realim.io import sha256_file
+from realim.raw.rig import RigProfile
 from realim.sim.actor import ActorBody, sample_actor
 from realim.sim.building import DEFAULT_BUILDINGS, Building, BuildingSpec, make_building, surface_cloud
 from realim.sim.bvh import Motion, load_motion, retarget_walk
@@ -35,7 +36,7 @@ RIG_NAME: Final = "sim-im"
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """What `realim synth --canonical` makes.
+    """What `realim synth canonical` makes (and the walks `realim synth raw` records).
 
     Attributes:
         buildings: number of buildings; the first five are the defaults ha..he, more are seeded extras.
@@ -136,8 +137,14 @@ def simulate_sequence(
     body: ActorBody,
     config: SynthConfig,
     clips: list[Motion] | None = None,
+    *,
+    rig: RigProfile = SIM_IM_RIG,
 ) -> Sequence:
-    """Simulate one sequence: a walk through the building, its skeleton, the robot leading the person."""
+    """Simulate one sequence: a walk through the building, its skeleton, the robot leading the person.
+
+    The sequence records the rig's cameras (`cameras`: intrinsics with distortion, mounts), and its report the
+    share of frames the rig's rear camera sees the person.
+    """
     rng = np.random.default_rng(list(plan.seed))
     goals = np.array([p.xy_m for p in building.places if p.kind in GOAL_KINDS])
     walk = simulate_walk(
@@ -158,7 +165,7 @@ def simulate_sequence(
         T_map_base=robot_rel.T_map_base,
         source=np.full(robot_rel.t.size, PoseSource.TRUTH, dtype=np.uint8),
     )
-    in_view = person_in_view(robot_rel, walk, grid=building.grid)
+    in_view = person_in_view(robot_rel, walk, camera=rig.rear, grid=building.grid)
     lead = np.linalg.norm(robot.T_map_base[:, :2, 3] - joints[:, 17, :2], axis=1)
     report = {
         "dropped_frames": {},
@@ -182,6 +189,7 @@ def simulate_sequence(
             "actor_height_m": round(body.height_m, 4),
             "gait": "bvh-retarget" if clips else "procedural",
             "rate_hz": config.rate_hz,
+            "rig_profile": rig.name,
         },
     }
     meta = SequenceMeta(
@@ -193,15 +201,16 @@ def simulate_sequence(
         source=source,
         report=report,
         description=f"Sim-IM truth: {config.minutes:g} min in building {building.code}",
-        cameras={"rear": SIM_IM_RIG.rear.mounted, "front": SIM_IM_RIG.front.mounted},
+        cameras={"rear": rig.rear.mounted, "front": rig.front.mounted},
     )
     return Sequence(meta=meta, human=human, robot=robot, grid=building.grid, cloud=cloud)
 
 
 def simulated_sequences(
-    config: SynthConfig, clips: list[Motion] | None = None
+    config: SynthConfig, clips: list[Motion] | None = None, *, rig: RigProfile = SIM_IM_RIG
 ) -> Iterator[tuple[SequencePlan, Building, ActorBody, Sequence]]:
-    """Every sequence of a configuration, building by building: its plan, building, actor and truth.
+    """Every sequence of a configuration, building by building: its plan, building, actor and truth (with the
+    cameras of `rig`).
 
     Each building (and its truth cloud) is made once, when its first sequence is due.
     """
@@ -213,13 +222,14 @@ def simulated_sequences(
         cloud = surface_cloud(building, seed=spec.seed)
         for plan in (p for p in plans if p.building == b):
             body = bodies[plan.actor]
-            yield plan, building, body, simulate_sequence(plan, building, cloud, body, config, clips)
+            yield plan, building, body, simulate_sequence(plan, building, cloud, body, config, clips, rig=rig)
 
 
-def synth_canonical(out: Path, config: SynthConfig, *, progress: bool = True) -> Path:
+def synth_canonical(out: Path, config: SynthConfig, *, rig: RigProfile = SIM_IM_RIG, progress: bool = True) -> Path:
     """Write a canonical Sim-IM dataset with its default and cross-building splits.
 
-    The dataset appears at `out` only when complete; Ctrl-C leaves nothing behind.
+    The dataset appears at `out` only when complete; Ctrl-C leaves nothing behind. Sequences record the
+    cameras of `rig` (default: Sim-IM's, the jiang2024 profile).
 
     Raises:
         OutputExistsError: `out` exists already.
@@ -247,7 +257,7 @@ def synth_canonical(out: Path, config: SynthConfig, *, progress: bool = True) ->
         dataset_writer(out, "sim-im", description="Sim-IM simulated ground truth", source=source) as ds,
         tqdm(total=len(plans), desc="synth", unit="seq", disable=not progress, dynamic_ncols=True) as bar,
     ):
-        for _, _, _, seq in simulated_sequences(config, clips):
+        for _, _, _, seq in simulated_sequences(config, clips, rig=rig):
             ds.add(seq)
             bar.update(1)
         ids = [p.id for p in plans]

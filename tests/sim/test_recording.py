@@ -5,13 +5,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from raw_recordings import SEQ, recording, rig_of
+from raw_recordings import RECORDINGS, SEQ, recording, rig_of, small_rig
 from rosbags.highlevel import AnyReader
+from test_synth import tree_digest
 
 from realim.errors import SimError
 from realim.format.sequence import read_sequence
+from realim.geometry import interpolate_poses
 from realim.raw.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
-from realim.sim.recording import RawConfig
+from realim.sim.events import EventKind, make_events
+from realim.sim.keypoints import KeypointModel
+from realim.sim.recording import RawConfig, record_sequence, synth_raw
+from realim.sim.schedule import make_schedule
+from realim.sim.slam import PROCESSING_DELAY_S, simulate_slam
+from realim.sim.synth import SynthConfig, simulated_sequences
 
 
 @pytest.fixture(scope="module")
@@ -152,3 +159,51 @@ def test_bad_raw_options_are_one_line_errors() -> None:
         RawConfig(formats=("ros3",))  # type: ignore[arg-type]
     with pytest.raises(SimError, match="apply to ROS1 bags"):
         RawConfig(formats=("mcap",), unindexed=True)  # type: ignore[arg-type]
+
+
+def test_same_seed_same_bytes_in_one_process_or_in_workers(faulty: Path, tmp_path: Path) -> None:
+    """Every frame's randomness is its own: rendering in worker processes writes the same files, faults and all."""
+    minutes, seed, scale, fields = RECORDINGS["faulty"]
+    config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=seed)
+    again = synth_raw(tmp_path / "w2", config, RawConfig(rig=small_rig(scale), workers=2, **fields), progress=False)  # type: ignore[arg-type]
+    assert tree_digest(again / SEQ) == tree_digest(faulty)
+
+
+def test_truth_with_other_cameras_is_refused(tmp_path: Path) -> None:
+    config = SynthConfig(buildings=1, sequences_per_building=1, minutes=0.1, seed=7)
+    plan, building, body, truth = next(simulated_sequences(config))  # Sim-IM's full-resolution cameras
+    with pytest.raises(SimError, match=r"records other cameras than rig jiang2024-x0\.25"):
+        record_sequence(tmp_path / "r", truth, building, body, RawConfig(rig=small_rig()), plan.seed)
+    assert not (tmp_path / "r").exists()
+
+
+def test_slam_keyframes_and_the_published_correction(formats: Path) -> None:
+    """Keyframes need the rig's motion thresholds between them; map <- odom on /tf is the last processed node's."""
+    truth = read_sequence(formats / "truth")
+    rig = rig_of("formats")
+    schedule = make_schedule(truth.robot.t, rig)
+    slam = simulate_slam(truth.robot, schedule, rig, (3, 0, 0, 0x4A57))
+    rel = np.linalg.inv(slam.T_odom_base_key[:-1]) @ slam.T_odom_base_key[1:]
+    moved = (np.linalg.norm(rel[:, :2, 3], axis=1) >= 0.1) | (np.abs(np.arctan2(rel[:, 1, 0], rel[:, 0, 0])) >= 0.1)
+    assert slam.keyframes.size >= 3 and moved.all()
+    assert np.array_equal(slam.T_map_odom_at(slam.keyframe_t[0]), np.eye(4))  # not processed yet
+    after = slam.keyframe_t[1] + PROCESSING_DELAY_S + 1e-6
+    expected = slam.T_map_base_key[1] @ np.linalg.inv(slam.T_odom_base_key[1])
+    assert np.allclose(slam.T_map_odom_at(after), expected)
+    # the correction takes odometry onto the optimised pose, a few millimetres from the truth
+    truth_key = interpolate_poses(slam.keyframe_t, truth.robot.t, truth.robot.T_map_base)
+    assert np.abs(slam.T_map_base_key[:, :2, 3] - truth_key[:, :2, 3]).max() < 0.02
+
+
+def test_events_are_in_receive_order_after_their_stamps(formats: Path) -> None:
+    truth = read_sequence(formats / "truth")
+    rig = rig_of("formats")
+    schedule = make_schedule(truth.robot.t, rig, clock_offset_ms=0.0)
+    slam = simulate_slam(truth.robot, schedule, rig, (3, 0, 0, 0x4A57))
+    events = make_events(schedule, slam, np.random.default_rng(0), keypoints=KeypointModel(), drop_rate=0.2)
+    assert (np.diff(events.recv_ns) >= 0).all()
+    rear = events.kind == EventKind.REAR_COLOR
+    stamps = schedule.rear_t[events.index[rear]]
+    assert (events.recv_ns[rear] * 1e-9 >= stamps + 0.012 - 1e-6).all()  # the transport's latency floor
+    assert 0.7 < rear.sum() / schedule.rear_t.size < 0.9  # a fifth dropped
+    assert (events.kind == EventKind.DB_NODE).sum() == slam.keyframes.size

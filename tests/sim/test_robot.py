@@ -8,10 +8,9 @@ from realim.errors import SimError
 from realim.format.maps import OccupancyGrid
 from realim.format.sequence import PoseSource, RobotTrack
 from realim.geometry import planar_pose, rotation_error, transform_points, wrap_angle, yaw_of
+from realim.raw.rig import load_rig
 from realim.sim.planner import demo_floor, grid_from_boxes
 from realim.sim.robot import (
-    FRONT_D455,
-    REAR_D435,
     SIM_IM_RIG,
     RobotParams,
     fraction_in_view,
@@ -134,23 +133,31 @@ def test_same_seed_same_track(floor: OccupancyGrid, walk: Walk, robot: RobotTrac
     assert not np.array_equal(other.T_map_base, robot.T_map_base)
 
 
+def test_sim_im_cameras_are_the_default_rig_profile() -> None:
+    assert load_rig() == SIM_IM_RIG  # one definition: realim/raw/rigs/jiang2024.yaml
+    rear = SIM_IM_RIG.rear.mounted
+    assert rear.camera.distortion == SIM_IM_RIG.rear.intrinsics.distortion and any(rear.camera.distortion)
+    assert np.array_equal(rear.T_base_optical, SIM_IM_RIG.rear.mount.T_base_optical)
+
+
 def test_rear_camera_mount_is_portrait_tilted_up_facing_back() -> None:
-    T = SIM_IM_RIG.T_base_rear_optical
+    T = SIM_IM_RIG.rear.mount.T_base_optical
     assert rotation_error(T[:3, :3]) < 1e-12
     z, x = T[:3, 2], T[:3, 0]
     assert np.allclose(z, [-math.cos(math.radians(5)), 0.0, math.sin(math.radians(5))])  # back, 5 deg up
     assert x[2] < -0.99  # image u (the 1280-pixel side) runs down the world: portrait
     assert T[2, 3] == pytest.approx(1.0)
     assert SIM_IM_RIG.rear.camera.width == 1280 and SIM_IM_RIG.rear.camera.fx == pytest.approx(910.0)
-    front = SIM_IM_RIG.T_base_front_optical
+    front = SIM_IM_RIG.front.mount.T_base_optical
     assert np.allclose(front[:3, 2], [1.0, 0.0, 0.0]) and np.allclose(front[:3, 0], [0.0, -1.0, 0.0])
-    assert FRONT_D455.camera.width == 640 and front[2, 3] == pytest.approx(1.2)
+    assert SIM_IM_RIG.front.camera.width == 640 and front[2, 3] == pytest.approx(1.2)
 
 
 def test_fraction_in_view_against_the_field_of_view() -> None:
     robot = RobotTrack(t=np.zeros(1), T_map_base=planar_pose(np.zeros(1), np.zeros(1), np.zeros(1)),
                        source=np.zeros(1, dtype=np.uint8))  # fmt: skip
-    cam_x, cam_z = REAR_D435.xyz_base_m[0], REAR_D435.xyz_base_m[2]
+    rear = SIM_IM_RIG.rear
+    cam_x, cam_z = rear.mount.xyz_m[0], rear.mount.xyz_m[2]
     half_h = math.atan(360 / 910)  # horizontal half field of view in portrait: the sensor's 720 side
     half_v = math.atan(640 / 910)
     behind = cam_x - 2.0
@@ -168,10 +175,11 @@ def test_fraction_in_view_against_the_field_of_view() -> None:
     assert seen[0] == pytest.approx(3.0)
     each = [fraction_in_view(robot, points[:, [k]])[0] for k in range(points.shape[1])]
     assert each == [1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0]
-    # The same point through the camera model directly: the image centre.
-    cam = transform_points(np.linalg.inv(REAR_D435.T_base_optical), points[0, 0])
-    uv, _ = REAR_D435.camera.project(cam)
-    assert uv[1] == pytest.approx(360.0) and uv[0] > 640.0  # level target sits below the up-tilted axis
+    # The same point through the camera model directly: the image centre (the lens's distortion moves it by
+    # p1 r^2, a thousandth of a pixel, this near the axis).
+    cam = transform_points(np.linalg.inv(rear.mount.T_base_optical), points[0, 0])
+    uv, _ = rear.camera.project(cam)
+    assert uv[1] == pytest.approx(360.0, abs=0.01) and uv[0] > 640.0  # level target sits below the up-tilted axis
 
 
 def test_person_in_view_needs_a_clear_line_of_sight() -> None:

@@ -8,9 +8,9 @@ import trimesh
 
 from realim.format.camera import PinholeCamera
 from realim.geometry import se3, transform_points
+from realim.raw.rig import Mount
 from realim.sim.actor import mean_body
 from realim.sim.building import default_building
-from realim.sim.robot import CameraMount
 from realim.sim.sensors import Capsules, DepthNoise, SceneRenderer, camera_rays, ray_capsule_depth
 
 CAM = PinholeCamera(160, 120, 120.0, 120.0, 79.5, 59.5, (0.05, -0.08, 0.001, -0.001, 0.02))
@@ -57,7 +57,7 @@ def test_rendered_depth_lies_on_the_building() -> None:
     building = default_building("ha")
     renderer = SceneRenderer(building, noise=DepthNoise(sd_per_m2=0.002, edge_hole_prob=0.0))
     place = building.places[0].xy_m
-    mount = CameraMount(CAM, (0.0, 0.0, 1.2), 0.3, math.radians(-10), 0.0, 8.0)
+    mount = Mount((0.0, 0.0, 1.2), math.degrees(0.3), -10.0, 0.0)
     T_map_optical = se3(np.eye(3), [place[0], place[1], 0.0]) @ mount.T_base_optical
     frame = renderer.render(
         camera_rays(CAM), T_map_optical, None, np.random.default_rng(0), depth_max_m=8.0, coarse=False
@@ -83,7 +83,7 @@ def test_the_person_is_drawn_where_nearer_and_coarse_render_blocks() -> None:
     building = default_building("ha")
     renderer = SceneRenderer(building)
     place = building.places[0].xy_m
-    mount = CameraMount(CAM, (0.0, 0.0, 1.0), 0.0, 0.0, 0.0, 6.0)
+    mount = Mount((0.0, 0.0, 1.0), 0.0, 0.0, 0.0)
     T_map_optical = se3(np.eye(3), [place[0], place[1], 0.0]) @ mount.T_base_optical
     from realim.sim.sensors import body_capsules
 

@@ -11,7 +11,7 @@ from realim.errors import OutputExistsError, SimError
 from realim.format.dataset import open_dataset
 from realim.format.skeleton import RIGID_BONES, Joint, bone_lengths
 from realim.sim.building import make_building
-from realim.sim.robot import SIM_IM_RIG
+from realim.sim.robot import SIM_IM_RIG, RobotParams
 from realim.sim.synth import SynthConfig, actor_pool, building_specs, synth_canonical
 
 
@@ -39,6 +39,14 @@ def test_other_seed_other_data(tmp_path: Path) -> None:
     a, b = (synth_canonical(tmp_path / str(c.seed), c, progress=False) for c in (one, two))
     ha, hb = (open_dataset(d).sequence("ha_f1_seq1").human.joints_map for d in (a, b))
     assert not np.array_equal(ha, hb)
+
+
+def test_sequences_record_the_rig_profiles_cameras(sequences: list) -> None:
+    cameras = {"rear": SIM_IM_RIG.rear.mounted, "front": SIM_IM_RIG.front.mounted}
+    for seq in sequences:
+        assert seq.meta.cameras == cameras, seq.meta.id
+        assert seq.meta.cameras["rear"].camera.distortion == SIM_IM_RIG.rear.intrinsics.distortion
+        assert seq.meta.source["simulator"]["rig_profile"] == SIM_IM_RIG.name
 
 
 def test_names_are_real_im_like(sequences: list) -> None:
@@ -83,7 +91,7 @@ def test_stance_feet_on_the_floor(sequences: list, sim_config: SynthConfig) -> N
 
 
 def test_robot_never_collides_and_keeps_the_person_in_view(sequences: list) -> None:
-    radius = SIM_IM_RIG.radius_m if hasattr(SIM_IM_RIG, "radius_m") else 0.3
+    radius = RobotParams().radius_m  # the footprint simulate_robot drives with
     for seq in sequences:
         xy = seq.robot.T_map_base[:, :2, 3]
         assert seq.grid.clearance_at(xy).min() >= radius - 0.5 * seq.grid.resolution_m, seq.meta.id
