@@ -1,16 +1,53 @@
 """Forecast errors: path, pose, final displacement, collisions, best-of-K, bootstrap intervals.
 
 All functions take metres and return metres (or fractions); reports convert to millimetres.
+
+Intervals resample *blocks* of windows, never single stride-1 windows alone: neighbouring windows share 29 of
+their 30 frames, so their errors are nearly the same number, and a bootstrap that draws them independently
+measures the noise of a set many times larger than the one scored. docs/protocol.md (Intervals) gives the
+choices and their reasons.
 """
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum, unique
+from typing import Final
 
 import numpy as np
 
 from realim.benchmark.protocol import Horizon
 from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import ROOT
-from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat
+from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt
 
-__all__ = ["best_of_k", "bootstrap_ci", "collides", "densify_path", "horizon_errors", "path_errors", "pose_errors"]
+__all__ = [
+    "BLOCK_WINDOW_LENGTHS",
+    "MIN_CLUSTER_SEQUENCES",
+    "IntervalMethod",
+    "Resampling",
+    "best_of_k",
+    "bootstrap_ci",
+    "bootstrap_means",
+    "bootstrap_p_value",
+    "collides",
+    "densify_path",
+    "holm",
+    "horizon_errors",
+    "path_errors",
+    "percentile_interval",
+    "pose_errors",
+    "resampling",
+]
+
+# A test set of at least this many sequences is resampled by whole sequences: with fewer, a cluster bootstrap
+# has too few distinct resamples (2 sequences: 3) and its intervals fall well short of their coverage.
+MIN_CLUSTER_SEQUENCES: Final = 20
+# Blocks within a sequence span this many window lengths of grid frames (2 x 30 frames = 12 s under realim-v1):
+# errors of windows one window length apart are uncorrelated on Sim-IM (docs/protocol.md, Intervals), and the
+# circular-block variance falls short by about (correlation reach) / (block length), so twice the reach.
+BLOCK_WINDOW_LENGTHS: Final = 2
+_MAX_CHUNK: Final = 2_000_000  # rounds x candidates per chunk of the count matrix (8 MB in float32)
+_FEW_DRAWS: Final = 256  # up to this many blocks per round are added up one by one
 
 
 def path_errors(pred: NDArrayFloat, gt: NDArrayFloat, dims: int = 2) -> NDArrayF64:
@@ -126,11 +163,229 @@ def best_of_k(per_frame_k: NDArrayFloat) -> NDArrayF64:
     return np.argmin(np.nanmean(per_frame_k, axis=-1), axis=-1)
 
 
-def bootstrap_ci(per_window: NDArrayFloat, *, rounds: int = 1000, level: float = 0.95, seed: int = 0) -> NDArrayF64:
-    """Percentile bootstrap interval of the mean over windows, per column.
+@unique
+class IntervalMethod(StrEnum):
+    """What a bootstrap round resamples, with replacement."""
 
-    Each round resamples the W windows with replacement (the same resamples for every column, so columns can
-    be passed together); NaN entries are left out of their column's means.
+    SEQUENCES = "sequences"  # whole sequences (clusters); the test set's sequences stand for unseen ones
+    BLOCKS = "blocks"  # circular runs of consecutive windows within each sequence; conditional on the sequences
+    WINDOWS = "windows"  # single windows, as if independent: optimistic on overlapping windows
+
+
+@dataclass(frozen=True)
+class Resampling:
+    """Which units a bootstrap draws: the scored windows grouped into strata of candidate blocks.
+
+    Attributes:
+        method: what is resampled.
+        seq_of_window: (W,) sequence index of each window; windows of a sequence in time order.
+        block_windows: windows per block in each sequence (all 1 for `windows`; each sequence's count for
+            `sequences`).
+        block_frames: grid frames a block spans (`blocks`), else None.
+    """
+
+    method: IntervalMethod
+    seq_of_window: NDArrayInt
+    block_windows: tuple[int, ...]
+    block_frames: int | None
+
+    @property
+    def sequences(self) -> int:
+        """Sequence indices covered (0..S-1; a subset of windows may leave some of them empty)."""
+        return len(self.block_windows)
+
+    @property
+    def window_counts(self) -> NDArrayInt:
+        """(S,) windows of each sequence."""
+        return np.bincount(self.seq_of_window, minlength=self.sequences)
+
+    @property
+    def units(self) -> int:
+        """Blocks drawn per round: W single windows, the non-empty sequences, or sum_s ceil(n_s / L_s)."""
+        sizes = self.window_counts.tolist()
+        if self.method is IntervalMethod.WINDOWS:
+            return int(self.seq_of_window.size)
+        if self.method is IntervalMethod.SEQUENCES:
+            return sum(1 for n in sizes if n)
+        return sum(math.ceil(n / b) for n, b in zip(sizes, self.block_windows, strict=True))
+
+
+def resampling(
+    seq_of_window: NDArrayInt,
+    start_frame: NDArrayInt,
+    *,
+    window_frames: int,
+    method: IntervalMethod | None = None,
+) -> Resampling:
+    """The resampling design of a scored set.
+
+    Args:
+        seq_of_window: (W,) sequence index of each window, 0..S-1; a sequence's windows in time order.
+        start_frame: (W,) grid frame each window starts at.
+        window_frames: frames in one window (history + future: 30 under realim-v1).
+        method: None picks `sequences` for at least MIN_CLUSTER_SEQUENCES sequences, else `blocks`.
+
+    Returns:
+        The design. Blocks span BLOCK_WINDOW_LENGTHS window lengths of frames: in windows, that span divided by
+        the median step between the sequence's window starts (60 windows at stride 1; 1 where windows are
+        further apart than a block, as on hidden-phase sets), at most the sequence's window count.
+    """
+    seq = np.asarray(seq_of_window, dtype=np.int64)
+    start = np.asarray(start_frame, dtype=np.int64)
+    n_seq = int(seq.max()) + 1 if seq.size else 0
+    sizes = np.bincount(seq, minlength=n_seq).tolist()
+    if method is None:
+        many = sum(1 for n in sizes if n) >= MIN_CLUSTER_SEQUENCES
+        method = IntervalMethod.SEQUENCES if many else IntervalMethod.BLOCKS
+    if method is IntervalMethod.WINDOWS:
+        return Resampling(method, seq, (1,) * n_seq, None)
+    if method is IntervalMethod.SEQUENCES:
+        return Resampling(method, seq, tuple(max(1, n) for n in sizes), None)
+    block_frames = BLOCK_WINDOW_LENGTHS * window_frames
+    lengths = []
+    for s, n in enumerate(sizes):
+        steps = np.diff(start[seq == s])
+        step = float(np.median(steps)) if steps.size else float(block_frames)
+        lengths.append(int(min(max(n, 1), max(1, round(block_frames / max(step, 1.0))))))
+    return Resampling(method, seq, tuple(lengths), block_frames)
+
+
+def _candidates(per_window: NDArrayFloat, design: Resampling) -> tuple[NDArrayF64, NDArrayInt, NDArrayInt]:
+    """The blocks a round may draw, and how many each stratum draws.
+
+    Returns:
+        (N, 2H) sums of the known values, then counts of them, per candidate block (grouped by stratum);
+        (G + 1,) cumulative candidate counts of the G strata; (G,) draws per round of each stratum.
+    """
+    known = np.isfinite(per_window)
+    both = np.concatenate([np.where(known, per_window, 0.0), known], axis=1).astype(np.float64)
+    if design.method is IntervalMethod.WINDOWS:  # one stratum: every window, drawn W times
+        return both, np.array([0, both.shape[0]]), np.array([both.shape[0]])
+    both = both[np.argsort(design.seq_of_window, kind="stable")]
+    sizes = np.bincount(design.seq_of_window, minlength=design.sequences)
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    if design.method is IntervalMethod.SEQUENCES:  # one stratum: the totals of the non-empty sequences
+        cum = np.concatenate([np.zeros((1, both.shape[1])), np.cumsum(both, axis=0)], axis=0)
+        sums = (cum[bounds[1:]] - cum[bounds[:-1]])[sizes > 0]
+        return sums, np.array([0, sums.shape[0]]), np.array([sums.shape[0]])
+    parts, draws = [], []
+    for s, length in enumerate(design.block_windows):  # a stratum per sequence: its n circular block sums
+        part = both[bounds[s] : bounds[s + 1]]
+        n = part.shape[0]
+        ext = np.concatenate([part, part[: length - 1]], axis=0)  # blocks near the end wrap to the start
+        cum = np.concatenate([np.zeros((1, part.shape[1])), np.cumsum(ext, axis=0)], axis=0)
+        parts.append(cum[length : length + n] - cum[:n])
+        draws.append(math.ceil(n / length))
+    return np.concatenate(parts, axis=0), bounds, np.array(draws, dtype=np.int64)
+
+
+def bootstrap_means(per_window: NDArrayFloat, design: Resampling, *, rounds: int, seed: int = 0) -> NDArrayF64:
+    """Means over windows of `rounds` bootstrap resamples, per column.
+
+    Each round draws, in every stratum, as many blocks as cover its windows, uniformly with replacement; the
+    round's mean is the sum of the drawn blocks' known values over their count (NaN entries are left out of
+    their column). Every column sees the same resamples, so columns (horizons, path and pose, or the
+    differences of two methods) can be passed together and their means stay paired.
+
+    Args:
+        per_window: (W, H) values, windows in the design's order.
+        design: the resampling design of the W windows.
+        rounds: bootstrap resamples.
+        seed: resampling seed, so intervals are reproducible.
+
+    Returns:
+        (rounds, H) resampled means; NaN where a round drew no known value of a column.
+    """
+    h = per_window.shape[1]
+    if per_window.shape[0] == 0:
+        return np.full((rounds, h), np.nan)
+    sums, bounds, draws = _candidates(per_window, design)
+    n = sums.shape[0]
+    stratum = np.repeat(np.arange(draws.size), draws)
+    lo, hi = bounds[:-1][stratum], bounds[1:][stratum]  # (B,) the candidate range of each drawn slot
+    rng = np.random.default_rng(seed)
+    totals = np.empty((rounds, 2 * h))
+    if 4 * stratum.size <= n or stratum.size <= _FEW_DRAWS:  # blocks, sequences: add up the drawn blocks
+        idx = rng.integers(lo, hi, size=(rounds, stratum.size))
+        totals[:] = 0.0
+        for j in range(stratum.size):  # one slot at a time: no (rounds, B, 2H) temporary to fill and reduce
+            totals += sums[idx[:, j]]
+    else:  # about one draw per candidate (single windows): a count matrix times the sums, through BLAS
+        sums32 = sums.astype(np.float32)  # float32 sums: 1e-7 relative, far below the intervals' resolution
+        bound_lo, bound_hi = (int(lo[0]), int(hi[0])) if draws.size == 1 else (lo, hi)  # scalars draw faster
+        chunk = max(1, _MAX_CHUNK // n)
+        counts = np.empty((min(chunk, rounds), n), dtype=np.float32)
+        for r0 in range(0, rounds, chunk):
+            rc = min(chunk, rounds - r0)
+            for r in range(rc):  # row by row: 3-5x faster than one (rounds x W) draw, which is memory-bound
+                counts[r] = np.bincount(rng.integers(bound_lo, bound_hi, stratum.size), minlength=n)
+            totals[r0 : r0 + rc] = counts[:rc] @ sums32
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return totals[:, :h] / totals[:, h:]
+
+
+def percentile_interval(means: NDArrayFloat, level: float = 0.95) -> NDArrayF64:
+    """Equal-tailed percentile interval of bootstrap means.
+
+    Args:
+        means: (R, H) resampled means.
+        level: coverage.
+
+    Returns:
+        (H, 2) lower and upper bounds; NaN for a column without a resampled mean.
+    """
+    alpha = (1.0 - level) / 2.0
+    quantile = np.nanquantile if np.isnan(means).any() else np.quantile
+    with np.errstate(invalid="ignore"):
+        bounds = quantile(means, [alpha, 1.0 - alpha], axis=0)
+    return np.asarray(bounds, dtype=np.float64).T
+
+
+def bootstrap_p_value(means: NDArrayFloat) -> NDArrayF64:
+    """Two-sided p-value of "the mean is zero" from bootstrap means of a difference, per column.
+
+    Twice the smaller tail share of resamples at or beyond zero, each counted with the observed set itself
+    ((1 + count) / (1 + R)), so p is never 0 and the smallest value is 2 / (R + 1). It is the dual of the
+    percentile interval: p < 1 - level exactly when that interval leaves out zero (up to quantile interpolation).
+
+    Args:
+        means: (R, H) resampled mean differences.
+
+    Returns:
+        (H,) p-values in (0, 1]; NaN for a column without a resampled mean.
+    """
+    finite = np.isfinite(means)
+    r = finite.sum(0)
+    below = ((means <= 0) & finite).sum(0)
+    above = ((means >= 0) & finite).sum(0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = np.minimum(1.0, 2.0 * (1.0 + np.minimum(below, above)) / (1.0 + r))
+    return np.where(r > 0, p, np.nan)
+
+
+def holm(p_values: NDArrayFloat) -> NDArrayF64:
+    """Holm's step-down adjustment of p-values for testing all of them at once (NaN entries skipped).
+
+    Args:
+        p_values: (M,) raw p-values.
+
+    Returns:
+        (M,) adjusted p-values: reject those below the level and the family-wise error stays within it.
+    """
+    p = np.asarray(p_values, dtype=np.float64)
+    out = np.full(p.shape, np.nan)
+    known = np.flatnonzero(np.isfinite(p))
+    order = known[np.argsort(p[known], kind="stable")]
+    m = order.size
+    out[order] = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
+    return out
+
+
+def bootstrap_ci(per_window: NDArrayFloat, *, rounds: int = 1000, level: float = 0.95, seed: int = 0) -> NDArrayF64:
+    """Percentile bootstrap interval of the mean over single windows drawn as if independent, per column.
+
+    The per-window interval (`IntervalMethod.WINDOWS`): right for independent rows, optimistic for overlapping
+    windows; scoring reports it beside the block interval, under its own name.
 
     Args:
         per_window: (W, H) errors.
@@ -142,15 +397,5 @@ def bootstrap_ci(per_window: NDArrayFloat, *, rounds: int = 1000, level: float =
         (H, 2) lower and upper bounds.
     """
     w = per_window.shape[0]
-    if w == 0:
-        return np.full((per_window.shape[1], 2), np.nan)
-    rng = np.random.default_rng(seed)
-    counts = np.empty((rounds, w), dtype=np.float32)  # how often each window is drawn in each round
-    for r in range(rounds):  # row by row: 3-5x faster than one (rounds x W) draw, which is memory-bound
-        counts[r] = np.bincount(rng.integers(0, w, w, dtype=np.int32), minlength=w)
-    known = np.isfinite(per_window)
-    values = np.where(known, per_window, 0.0).astype(np.float32)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        means = (counts @ values).astype(np.float64) / (counts @ known.astype(np.float32))
-    alpha = (1.0 - level) / 2.0
-    return np.stack([np.nanquantile(means, alpha, axis=0), np.nanquantile(means, 1.0 - alpha, axis=0)], axis=-1)
+    design = Resampling(IntervalMethod.WINDOWS, np.zeros(w, dtype=np.int64), (1,) if w else (), None)
+    return percentile_interval(bootstrap_means(per_window, design, rounds=rounds, seed=seed), level)

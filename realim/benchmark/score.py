@@ -7,33 +7,52 @@ from typing import Any, TypedDict
 import numpy as np
 
 from realim import __version__
-from realim.benchmark.metrics import best_of_k, bootstrap_ci, collides, horizon_errors, path_errors, pose_errors
+from realim.benchmark.metrics import (
+    IntervalMethod,
+    Resampling,
+    best_of_k,
+    bootstrap_means,
+    collides,
+    horizon_errors,
+    path_errors,
+    percentile_interval,
+    pose_errors,
+    resampling,
+)
 from realim.benchmark.prediction import Prediction, read_prediction
 from realim.benchmark.protocol import Protocol
 from realim.benchmark.windows import WindowIndex, split_index
 from realim.format.dataset import DatasetReader
 from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import ROOT
-from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt
+from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt, NDArrayStr
 
 __all__ = [
+    "LEVEL",
     "MM",
+    "SEED",
     "CollisionRate",
     "GroupScore",
     "HorizonCI",
     "HorizonMM",
+    "IntervalInfo",
     "Intervals",
     "MinK",
     "ScoreRecord",
     "Scorer",
     "Truth",
     "format_table",
+    "horizon_ci",
+    "interval_info",
     "load_truth",
     "score_file",
     "score_prediction",
+    "truth_resampling",
 ]
 
 MM = 1000.0
+LEVEL = 0.95  # coverage of the reported intervals
+SEED = 0  # bootstrap seed: the same file scores the same intervals
 
 # Horizon label ("0.5s", ..., "mean3s") -> error in mm; None where no window has a value.
 HorizonMM = dict[str, float | None]
@@ -50,8 +69,24 @@ class GroupScore(TypedDict):
 
 
 class Intervals(TypedDict):
+    """Interval of each horizon's mean error, of path and of pose."""
+
     path_mm: HorizonCI
     pose_mm: HorizonCI | None
+
+
+class IntervalInfo(TypedDict):
+    """How the intervals of a record were made (docs/protocol.md, Intervals)."""
+
+    method: str  # IntervalMethod: "blocks", "sequences" or "windows"
+    level: float
+    rounds: int
+    seed: int
+    sequences: int  # sequences among the scored windows
+    blocks: int  # blocks drawn per round (windows for "windows", sequences for "sequences")
+    block_frames: int | None  # grid frames a block spans ("blocks" only)
+    block_windows: int | None  # windows in the longest block ("blocks" only)
+    note: str  # what the interval does and does not cover, in one sentence
 
 
 class CollisionRate(TypedDict):
@@ -93,6 +128,8 @@ class ScoreRecord(TypedDict):
     dataset: dict[str, Any] | None
     interpolated_windows: int
     ci95: Intervals
+    ci95_windows: Intervals
+    intervals: IntervalInfo
     final_displacement_mm: float | None
     average_displacement_mm: float | None
     collision_rate: CollisionRate
@@ -186,12 +223,25 @@ def _group(sel: NDArrayInt, path_h: NDArrayF64, pose_h: NDArrayF64 | None, label
 
 
 def score_prediction(
-    pred: Prediction, truth: Truth, protocol: Protocol, *, bootstrap_rounds: int = 1000
+    pred: Prediction,
+    truth: Truth,
+    protocol: Protocol,
+    *,
+    bootstrap_rounds: int = 1000,
+    interval_method: IntervalMethod | None = None,
 ) -> ScoreRecord:
     """Every metric of a prediction against the truth, in the JSON shape the server stores.
 
     Top level: `protocol`, `split`, `set`, `windows`, then `path_mm` and `pose_mm` (horizon label -> mm;
     `pose_mm` is None for path-only data or forecasts), then the other metrics under keys of their own.
+
+    Args:
+        pred: the validated prediction, rows in the truth's window order.
+        truth: the scored set.
+        protocol: the protocol scored.
+        bootstrap_rounds: resamples of the 95 % intervals.
+        interval_method: what `ci95` resamples; None picks by the number of sequences (`truth_resampling`).
+            `ci95_windows` always resamples single windows.
     """
     horizons = (*protocol.horizons, *protocol.means)
     labels = protocol.labels
@@ -202,6 +252,8 @@ def score_prediction(
     has_pose = bool(np.isfinite(pose_h).any()) and not pred.path_only
     pose_h_or_none = pose_h if has_pose else None
     per_sequence, per_building = _breakdown(truth, path_h, pose_h_or_none, labels)
+    design = truth_resampling(pred.window_ids, truth, protocol, interval_method)
+    windows_design = truth_resampling(pred.window_ids, truth, protocol, IntervalMethod.WINDOWS)
     return {
         "protocol": protocol.name,
         "protocol_sha256": protocol.sha256,
@@ -214,7 +266,9 @@ def score_prediction(
         "oracle": bool(pred.metadata.get("oracle", False)),
         "dataset": pred.metadata.get("dataset"),
         "interpolated_windows": int(truth.interpolated.sum()),
-        "ci95": _ci(path_h, pose_h if has_pose else None, labels, bootstrap_rounds),
+        "ci95": _ci(path_h, pose_h_or_none, labels, design, bootstrap_rounds),
+        "ci95_windows": _ci(path_h, pose_h_or_none, labels, windows_design, bootstrap_rounds),
+        "intervals": interval_info(design, bootstrap_rounds),
         "final_displacement_mm": round(float(np.mean(path_f[:, -1])) * MM, 3) if path_f.size else None,
         "average_displacement_mm": round(float(np.mean(path_f)) * MM, 3) if path_f.size else None,
         "collision_rate": {
@@ -228,17 +282,71 @@ def score_prediction(
     }
 
 
-def _ci(path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...], rounds: int) -> Intervals:
-    """95% bootstrap intervals of path and pose at each horizon, in mm (one set of resamples for both)."""
+def truth_resampling(
+    window_ids: NDArrayStr, truth: Truth, protocol: Protocol, method: IntervalMethod | None = None
+) -> Resampling:
+    """The bootstrap design of the scored windows: sequences from the truth, start frames from the window ids.
+
+    Args:
+        window_ids: (W,) ids "<sequence id>.<start frame>" in the truth's window order (a validated prediction's).
+        truth: the scored set.
+        protocol: gives the window length.
+        method: None picks `sequences` for at least MIN_CLUSTER_SEQUENCES sequences, else `blocks`.
+    """
+    start_frame = np.char.rpartition(window_ids.astype(str), ".")[:, 2].astype(np.int64)
+    return resampling(truth.seq_of_window, start_frame, window_frames=protocol.window, method=method)
+
+
+def interval_info(design: Resampling, rounds: int, *, level: float = LEVEL, seed: int = SEED) -> IntervalInfo:
+    """The record of how intervals over `design` were drawn, with a sentence on what they cover."""
+    sequences = int((design.window_counts > 0).sum())
+    plural = "s" if sequences != 1 else ""
+    if design.method is IntervalMethod.BLOCKS:
+        note = (
+            f"{design.units} circular blocks of {design.block_frames} frames resampled within {sequences} "
+            f"sequence{plural}: the spread of errors along these recordings, not of other recordings (actors, "
+            "buildings), which few test sequences cannot measure"
+        )
+    elif design.method is IntervalMethod.SEQUENCES:
+        note = f"{sequences} whole sequences resampled: the spread of errors across recordings"
+    else:
+        note = "single windows resampled as if independent: optimistic, neighbouring windows share 29 of 30 frames"
+    blocks = design.method is IntervalMethod.BLOCKS
+    return {
+        "method": design.method.value,
+        "level": level,
+        "rounds": rounds,
+        "seed": seed,
+        "sequences": sequences,
+        "blocks": design.units,
+        "block_frames": design.block_frames,
+        "block_windows": max(design.block_windows) if blocks and design.block_windows else None,
+        "note": note,
+    }
+
+
+def _ci(
+    path_h: NDArrayF64, pose_h: NDArrayF64 | None, labels: tuple[str, ...], design: Resampling, rounds: int
+) -> Intervals:
+    """95 % bootstrap intervals of path and pose at each horizon, in mm (one set of resamples for both)."""
     columns = path_h if pose_h is None else np.concatenate([path_h, pose_h], axis=1)
-    bounds = bootstrap_ci(columns, rounds=rounds) * MM
-
-    def as_dict(rows: NDArrayF64) -> HorizonCI:
-        return {lab: [round(float(b[0]), 3), round(float(b[1]), 3)] if np.isfinite(b).all() else None
-                for lab, b in zip(labels, rows, strict=True)}  # fmt: skip
-
+    bounds = percentile_interval(bootstrap_means(columns, design, rounds=rounds, seed=SEED), LEVEL) * MM
     h = len(labels)
-    return {"path_mm": as_dict(bounds[:h]), "pose_mm": None if pose_h is None else as_dict(bounds[h:])}
+    return {
+        "path_mm": horizon_ci(bounds[:h], labels),
+        "pose_mm": None if pose_h is None else horizon_ci(bounds[h:], labels),
+    }
+
+
+def horizon_ci(bounds_mm: NDArrayF64, labels: tuple[str, ...]) -> HorizonCI:
+    """Horizon label -> [low, high] in mm, rounded to micrometres; None where a bound is missing.
+
+    Args:
+        bounds_mm: (H, 2) bounds, mm.
+        labels: the H horizon labels.
+    """
+    return {lab: [round(float(b[0]), 3), round(float(b[1]), 3)] if np.isfinite(b).all() else None
+            for lab, b in zip(labels, bounds_mm, strict=True)}  # fmt: skip
 
 
 def _min_k(
@@ -329,4 +437,6 @@ def format_table(result: ScoreRecord) -> str:
                 for b, g in per_building.items()
             )
         )
+    info = result["intervals"]
+    lines.append(f"95% intervals by {info['method']}: {info['note']}")
     return "\n".join(lines)
