@@ -34,6 +34,25 @@ from realim.errors import ProtocolError
 from realim.format.dataset import DatasetReader
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayStr
 
+__all__ = [
+    "MIN_SECRET_SEED",
+    "Half",
+    "Halves",
+    "dataset_record",
+    "export_hidden_inputs",
+    "hidden_index",
+    "hidden_mask",
+    "hidden_rule",
+    "hidden_truth",
+    "new_salt",
+    "regenerable_truth",
+    "restrict_prediction",
+    "score_halves",
+    "split_halves",
+    "subset_truth",
+    "window_support",
+]
+
 # A Sim-IM seed below this is treated as public or guessable: the default datasets use small seeds, and
 # `secret_seed` (realim.sim.secret) draws seeds at or above 2**127.
 MIN_SECRET_SEED: Final = 2**64
@@ -55,7 +74,7 @@ def hidden_rule(protocol: Protocol) -> HiddenSpec:
     """
     if protocol.hidden is None:
         msg = (
-            f'protocol \'{protocol.name}\' defines no hidden-phase rule; add "hidden": {{"guard_s": 3.0}} '
+            f'protocol \'{protocol.name}\' defines no hidden-phase rule; add "hidden": {{"guard_s": 20.0}} '
             "to its file (docs/protocol.md, Hidden phases)"
         )
         raise ProtocolError(msg)

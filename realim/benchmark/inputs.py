@@ -26,6 +26,8 @@ from realim.format.dataset import DatasetReader
 from realim.io import atomic_file, write_npz
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayInt, NDArrayStr
 
+__all__ = ["MapVariant", "WindowBatch", "WindowDataset", "export_inputs"]
+
 
 @unique
 class MapVariant(StrEnum):

@@ -12,6 +12,20 @@ from realim.errors import FormatError, ProtocolError
 from realim.io import read_shipped_or_file, shipped_names
 from realim.schema import first_schema_error
 
+__all__ = [
+    "HeadingFallback",
+    "HeadingSpec",
+    "HiddenSpec",
+    "Horizon",
+    "LocalMapSpec",
+    "MapSource",
+    "MapValues",
+    "Protocol",
+    "builtin_protocols",
+    "load_protocol",
+    "protocol_from_json",
+]
+
 
 @dataclass(frozen=True)
 class Horizon:
@@ -115,6 +129,7 @@ class Protocol:
     """A benchmark protocol, loaded from a protocol file and checked against schemas/protocol.schema.json.
 
     `hidden` is None when the file defines no hidden-phase rule (such a protocol cannot run a hidden phase).
+    `sha256` hashes the document less its `hidden` rule, which picks windows but changes no window's meaning.
     """
 
     name: str
@@ -182,7 +197,10 @@ def protocol_from_json(doc: Any, where: str = "protocol") -> Protocol:
             raise ProtocolError(msg)
     lm = doc["local_map"]
     band = lm.get("z_band_m", [-1.0, 0.5])
-    canonical = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+    # the hash names what windows, model inputs and scores of a window mean; the hidden-phase rule only picks
+    # which windows a hidden phase uses, so checkpoints and prediction files keep their hash when it is added
+    scored = {key: value for key, value in doc.items() if key != "hidden"}
+    canonical = json.dumps(scored, sort_keys=True, separators=(",", ":")).encode()
     return Protocol(
         name=doc["name"],
         description=doc.get("description", ""),

@@ -18,6 +18,21 @@ from realim.geometry import rot_z, se3
 from realim.io import read_npz, write_npz
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt, NDArrayStr
 
+__all__ = [
+    "GAP_FACTOR",
+    "ResampledTrack",
+    "WindowIndex",
+    "actor_frames",
+    "actor_yaw",
+    "build_index",
+    "load_resampled",
+    "resample_track",
+    "split_index",
+    "to_actor",
+    "to_map",
+    "window_starts",
+]
+
 _EPS_S: Final = 1e-6
 GAP_FACTOR: Final = 1.5  # a source step longer than this many median steps is a gap
 
