@@ -80,22 +80,25 @@ def every_sequence(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) 
     return str(path)
 
 
+def test_the_attack_rebuilds_the_futures_of_stride_one_windows(
+    sim_dataset: Path, every_sequence: str, tmp_path: Path
+) -> None:
+    """The attack can fail: served stride-1 histories hold nearly every future of the same windows."""
+    naive = tmp_path / "naive.npz"
+    args = ["windows", "--dataset", str(sim_dataset), "--split", every_sequence, "-o", str(naive)]
+    assert CliRunner().invoke(cli, args).exit_code == 0
+    full = load_truth(open_dataset(sim_dataset), every_sequence, "test", V1)
+    assert rebuilt_future_frames(read_npz(naive), full.index, full.future) > 0.9 * full.future.shape[0] * V1.future
+
+
 @pytest.mark.parametrize("guard_s", [0.0, None])  # the weakest rule, and the shipped one
-def test_stride_one_export_gives_futures_away_the_hidden_one_none(
+def test_no_scored_future_is_rebuilt_from_the_hidden_export(
     sim_dataset: Path, every_sequence: str, tmp_path: Path, guard_s: float | None
 ) -> None:
     ds = open_dataset(sim_dataset)
     protocol = V1 if guard_s is None else replace(V1, hidden=HiddenSpec(guard_s=guard_s))
     truth = hidden_truth(ds, every_sequence, "test", protocol)
     assert len(truth.index) >= (12 if guard_s == 0.0 else 4)
-    # the attack works: served stride-1 histories hold nearly every future of the same windows
-    naive = tmp_path / "naive.npz"
-    args = ["windows", "--dataset", str(sim_dataset), "--split", every_sequence, "-o", str(naive)]
-    assert CliRunner().invoke(cli, args).exit_code == 0
-    full = load_truth(ds, every_sequence, "test", V1)
-    rebuilt_naive = rebuilt_future_frames(read_npz(naive), full.index, full.future)
-    assert rebuilt_naive > 0.9 * full.future.shape[0] * V1.future
-    # the same attack on the hidden export rebuilds nothing of any scored future
     hidden = tmp_path / "hidden.npz"
     assert export_hidden_inputs(ds, every_sequence, "test", protocol, hidden) == len(truth.index)
     assert rebuilt_future_frames(read_npz(hidden), truth.index, truth.future) == 0
