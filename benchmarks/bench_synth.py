@@ -36,7 +36,7 @@ def main() -> None:
 
         def command() -> None:
             out = Path(tmp) / f"cmd{time.monotonic_ns()}"
-            subprocess.run([sys.executable, "-m", "realim", "synth", "--canonical", str(out), "--buildings", "1",
+            subprocess.run([sys.executable, "-m", "realim", "synth", "canonical", str(out), "--buildings", "1",
                             "--sequences", "1", "--minutes", str(args.minutes), "--quiet"], check=True,
                            capture_output=True)  # fmt: skip
             shutil.rmtree(out)

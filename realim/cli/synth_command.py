@@ -1,87 +1,165 @@
 """Commands that run the simulator: synth, and demo (the README's main job)."""
 
+from collections.abc import Callable
 from pathlib import Path
 
 import click
 
 from realim.cli.options import existing_path, new_path
 
-_FORMATS = ("ros1", "ros2-sqlite3", "ros2-mcap", "mcap")
+# The names of realim.sim.rosout's BagFormat and Compression, spelled out so that `realim` starts without
+# importing the simulator's ROS stack (tests/cli/test_synth_command.py checks they agree).
+FORMATS = ("ros1", "ros2-sqlite3", "ros2-mcap", "mcap")
+COMPRESSIONS = ("none", "lz4", "bz2")
 
 
-@click.command()
-@click.option(
-    "--canonical",
-    "canonical_out",
-    type=new_path,
-    help="Write a canonical dataset of ground truth here (never overwritten).",
-)
-@click.option(
-    "--raw",
-    "raw_out",
-    type=new_path,
-    help="Write raw recordings here: ROS bags + rtabmap database per sequence, truth beside them.",
-)
-@click.option("--buildings", type=int, help="Buildings (the first five are the defaults ha..he) [default: 5, --raw 1].")
-@click.option("--sequences", type=int, help="Sequences per building [default: 2, --raw 1].")
-@click.option("--minutes", default=4.0, show_default=True, help="Length of each sequence, minutes.")
-@click.option("--actors", default=4, show_default=True, help="Actors in the pool; sequences cycle through them.")
-@click.option("--seed", default=0, show_default=True, help="Master seed; the same seed gives the same bytes.")
-@click.option("--rate", "rate_hz", default=30.0, show_default=True, help="Rate of the truth tracks, Hz.")
+@click.group()
+def synth() -> None:
+    """Simulate Sim-IM: buildings, walking actors and the follow-ahead robot with the rig's cameras.
+
+    `synth canonical` writes ground truth in the canonical format; `synth raw` records the same walks as the
+    paper's robot would (ROS bags + rtabmap database, truth beside them). Output appears only when complete;
+    Ctrl-C leaves nothing.
+
+    \b
+    Example:
+        realim synth canonical sim-im --buildings 5 --sequences 2 --minutes 4 --seed 0
+        realim synth raw raw --minutes 1 --formats ros1,mcap --drop-rate 0.01
+    """
+
+
+def _world_options(*, buildings: int, sequences: int) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """The options of what to simulate, shared by both subcommands (their defaults differ)."""
+
+    def decorate(f: Callable[..., None]) -> Callable[..., None]:
+        for option in reversed(
+            (
+                click.option(
+                    "--buildings",
+                    default=buildings,
+                    show_default=True,
+                    help="Buildings (the first five are the defaults ha..he, then seeded extras).",
+                ),
+                click.option("--sequences", default=sequences, show_default=True, help="Sequences per building."),
+                click.option("--minutes", default=4.0, show_default=True, help="Length of each sequence, minutes."),
+                click.option(
+                    "--actors", default=4, show_default=True, help="Actors in the pool; sequences cycle through them."
+                ),
+                click.option(
+                    "--seed", default=0, show_default=True, help="Master seed; the same seed, the same bytes."
+                ),
+                click.option(
+                    "--rate", "rate_hz", default=30.0, show_default=True, help="Rate of the truth tracks, Hz."
+                ),
+                click.option(
+                    "--rig",
+                    default="jiang2024",
+                    show_default=True,
+                    help="Rig profile whose cameras the robot carries (name or .yaml path).",
+                ),
+                click.option("--quiet", is_flag=True, help="No progress bar."),
+            )
+        ):
+            f = option(f)
+        return f
+
+    return decorate
+
+
+@synth.command("canonical")
+@click.argument("out", type=new_path)
+@_world_options(buildings=5, sequences=2)
 @click.option(
     "--motion",
     "motion_dir",
     type=existing_path,
     help="Folder of BVH motion capture to retarget instead of the procedural gait.",
 )
-@click.option("--rig", default="jiang2024", show_default=True, help="--raw: rig profile (name or .yaml path).")
-@click.option(
-    "--formats",
-    default="ros1",
-    show_default=True,
-    help=f"--raw: containers, comma-separated from {', '.join(_FORMATS)}.",
-)
-@click.option(
-    "--compression",
-    type=click.Choice(["none", "lz4", "bz2"]),
-    default="none",
-    show_default=True,
-    help="--raw: ROS1 bag chunk compression.",
-)
-@click.option("--split-mb", default=0.0, show_default=True, help="--raw: split the ROS1 bag every N MB (0: no split).")
-@click.option("--drop-rate", default=0.0, show_default=True, help="--raw: share of image messages dropped (seq gaps).")
-@click.option("--clock-offset-ms", default=0.0, show_default=True, help="--raw: rear camera clock offset, ms.")
-@click.option("--clock-drift-ppm", default=0.0, show_default=True, help="--raw: rear camera clock drift, ppm.")
-@click.option("--unindexed", is_flag=True, help="--raw: leave the last ROS1 bag unfinished (.bag.active, no index).")
-@click.option("--unclean-shutdown", is_flag=True, help="--raw: rtabmap killed: no optimised poses or map in the db.")
-@click.option("--rvl", is_flag=True, help="--raw: database depth as RVL (rtabmap 0.21.10+) instead of PNG.")
-@click.option("--raw-images", is_flag=True, help="--raw: sensor_msgs/Image instead of compressed image topics.")
-@click.option(
-    "--keypoint-noise",
-    default=0.01,
-    show_default=True,
-    help="--raw: keypoint position noise, fraction of the person's image size (0: exact).",
-)
-@click.option("--miss-rate", default=0.03, show_default=True, help="--raw: share of images the detector misses.")
-@click.option(
-    "--render-block",
-    default=2,
-    show_default=True,
-    help="--raw: cast the building on NxN pixel blocks (the person and keyframes per pixel).",
-)
-@click.option("--jobs", default=1, show_default=True, help="--raw: processes rendering frames.")
-@click.option("--quiet", is_flag=True, help="No progress bar.")
-def synth(
-    canonical_out: Path | None,
-    raw_out: Path | None,
-    buildings: int | None,
-    sequences: int | None,
+def synth_canonical_command(
+    out: Path,
+    buildings: int,
+    sequences: int,
     minutes: float,
     actors: int,
     seed: int,
     rate_hz: float,
-    motion_dir: Path | None,
     rig: str,
+    quiet: bool,
+    motion_dir: Path | None,
+) -> None:
+    """Write a canonical ground-truth dataset to OUT.
+
+    OUT is never overwritten. One sequence per walk (person skeleton, robot poses, cloud, map, the rig's cameras), `dataset.json`, a
+    default by-sequence split and a cross-building split.
+
+    \b
+    Example:
+        realim synth canonical sim-im --buildings 5 --sequences 2 --minutes 4 --seed 0
+    """
+    from realim.raw.rig import load_rig
+    from realim.sim.synth import SynthConfig, synth_canonical
+
+    config = SynthConfig(
+        buildings=buildings,
+        sequences_per_building=sequences,
+        minutes=minutes,
+        seed=seed,
+        actors=actors,
+        rate_hz=rate_hz,
+        motion_dir=motion_dir,
+    )
+    synth_canonical(out, config, rig=load_rig(rig), progress=not quiet)
+    click.echo(f"wrote {out}: {buildings * sequences} sequences in {buildings} buildings")
+
+
+@synth.command("raw")
+@click.argument("out", type=new_path)
+@_world_options(buildings=1, sequences=1)
+@click.option(
+    "--formats",
+    default="ros1",
+    show_default=True,
+    help=f"Containers, comma-separated from {', '.join(FORMATS)}.",
+)
+@click.option(
+    "--compression",
+    type=click.Choice(COMPRESSIONS),
+    default="none",
+    show_default=True,
+    help="ROS1 bag chunk compression.",
+)
+@click.option("--split-mb", default=0.0, show_default=True, help="Split the ROS1 bag every N MB (0: no split).")
+@click.option("--drop-rate", default=0.0, show_default=True, help="Share of image messages dropped (seq gaps).")
+@click.option("--clock-offset-ms", default=0.0, show_default=True, help="Rear camera clock offset, ms.")
+@click.option("--clock-drift-ppm", default=0.0, show_default=True, help="Rear camera clock drift, ppm.")
+@click.option("--unindexed", is_flag=True, help="Leave the last ROS1 bag unfinished (.bag.active, no index).")
+@click.option("--unclean-shutdown", is_flag=True, help="rtabmap killed: no optimised poses or map in the db.")
+@click.option("--rvl", is_flag=True, help="Database depth as RVL (rtabmap 0.21.10+) instead of PNG.")
+@click.option("--raw-images", is_flag=True, help="sensor_msgs/Image instead of compressed image topics.")
+@click.option(
+    "--keypoint-noise",
+    default=0.01,
+    show_default=True,
+    help="Keypoint position noise, fraction of the person's image size (0: exact).",
+)
+@click.option("--miss-rate", default=0.03, show_default=True, help="Share of images the detector misses.")
+@click.option(
+    "--render-block",
+    default=2,
+    show_default=True,
+    help="Cast the building on NxN pixel blocks (the person and keyframes per pixel).",
+)
+@click.option("--jobs", default=1, show_default=True, help="Processes rendering frames.")
+def synth_raw_command(
+    out: Path,
+    buildings: int,
+    sequences: int,
+    minutes: float,
+    actors: int,
+    seed: int,
+    rate_hz: float,
+    rig: str,
+    quiet: bool,
     formats: str,
     compression: str,
     split_mb: float,
@@ -96,50 +174,30 @@ def synth(
     miss_rate: float,
     render_block: int,
     jobs: int,
-    quiet: bool,
 ) -> None:
-    """Simulate Sim-IM: buildings, walking actors and the follow-ahead robot.
+    """Write raw robot recordings (ROS bags + rtabmap database) to OUT.
 
-    --canonical writes ground-truth sequences in the canonical format, a default by-sequence split and a
-    cross-building split. --raw records each sequence as the paper's robot would: ROS bags of both RealSense
-    cameras, IMU, odometry, tf and 2D keypoints, plus an rtabmap database, with the truth beside them (and
-    faults on request). Exactly one of the two. Output appears only when complete; Ctrl-C leaves nothing.
+    Per sequence a folder with the bags, the database and the truth beside them. Both RealSense cameras (rendered through the rig's camera models), IMU, odometry, tf and 2D keypoints, as
+    the paper's robot records them, with faults on request (docs/convert.md).
 
     \b
-    Examples:
-        realim synth --canonical sim-im --buildings 5 --sequences 2 --minutes 4 --seed 0
-        realim synth --raw raw --minutes 1 --formats ros1,mcap --drop-rate 0.01 --clock-offset-ms 30
+    Example:
+        realim synth raw raw --minutes 1 --formats ros1,mcap --drop-rate 0.01 --clock-offset-ms 30
     """
-    from realim.errors import SimError
-    from realim.sim.synth import SynthConfig, synth_canonical
-
-    if (canonical_out is None) == (raw_out is None):
-        msg = "synth: pass exactly one of --canonical OUT and --raw OUT"
-        raise SimError(msg)
-    raw = raw_out is not None
-    config = SynthConfig(
-        buildings=buildings or (1 if raw else 5),
-        sequences_per_building=sequences or (1 if raw else 2),
-        minutes=minutes,
-        seed=seed,
-        actors=actors,
-        rate_hz=rate_hz,
-        motion_dir=motion_dir,
-    )
-    count = config.buildings * config.sequences_per_building
-    if raw_out is None:
-        assert canonical_out is not None
-        synth_canonical(canonical_out, config, progress=not quiet)
-        click.echo(f"wrote {canonical_out}: {count} sequences in {config.buildings} buildings")
-        return
     from realim.raw.rig import load_rig
     from realim.sim.keypoints import KeypointModel
     from realim.sim.recording import RawConfig, parse_formats, synth_raw
     from realim.sim.rosout import Compression
+    from realim.sim.synth import SynthConfig
 
-    if motion_dir is not None:
-        msg = "synth: --motion applies to --canonical only"
-        raise SimError(msg)
+    config = SynthConfig(
+        buildings=buildings,
+        sequences_per_building=sequences,
+        minutes=minutes,
+        seed=seed,
+        actors=actors,
+        rate_hz=rate_hz,
+    )
     raw_config = RawConfig(
         rig=load_rig(rig),
         formats=parse_formats(formats),
@@ -156,8 +214,8 @@ def synth(
         render_block=render_block,
         workers=jobs,
     )
-    synth_raw(raw_out, config, raw_config, progress=not quiet)
-    click.echo(f"wrote {raw_out}: {count} raw recordings in {config.buildings} buildings")
+    synth_raw(out, config, raw_config, progress=not quiet)
+    click.echo(f"wrote {out}: {buildings * sequences} raw recordings in {buildings} buildings")
 
 
 @click.command()

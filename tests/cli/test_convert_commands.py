@@ -69,43 +69,6 @@ def test_convert_usage_errors(tmp_path: Path, tmp_path_factory: pytest.TempPathF
     assert not (tmp_path / "x").exists()
 
 
-def test_synth_raw_needs_exactly_one_output(tmp_path: Path) -> None:
-    result = CliRunner().invoke(cli, ["synth", "--quiet"])
-    assert result.exit_code == 2 and "exactly one of --canonical OUT and --raw OUT" in result.stderr
-    result = CliRunner().invoke(cli, ["synth", "--canonical", str(tmp_path / "a"), "--raw", str(tmp_path / "b")])
-    assert result.exit_code == 2 and not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
-    result = CliRunner().invoke(cli, ["synth", "--raw", str(tmp_path / "b"), "--formats", "ros9", "--quiet"])
-    assert (
-        result.exit_code == 2 and "'ros9' is not a valid BagFormat" in result.stderr and not (tmp_path / "b").exists()
-    )
-
-
-def test_synth_raw_writes_a_recording(tmp_path: Path) -> None:
-    rig = tmp_path / "rig.yaml"
-    rig.write_text(yaml.safe_dump(rig_to_dict(rig_of("formats"))), encoding="utf-8")
-    out = tmp_path / "raw"
-    result = CliRunner().invoke(
-        cli,
-        [
-            "synth",
-            "--raw",
-            str(out),
-            "--minutes",
-            "0.1",
-            "--rig",
-            str(rig),
-            "--formats",
-            "mcap",
-            "--unclean-shutdown",
-            "--quiet",
-        ],
-    )
-    assert result.exit_code == 0, result.output
-    names = sorted(p.name for p in (out / SEQ).iterdir())
-    assert names == [f"{SEQ}.db", f"{SEQ}.mcap", "recording.json", "truth"]
-    assert validate_path(out / SEQ / "truth") == []
-
-
 def _write_rig(path: Path, doc: dict[str, Any]) -> Path:
     path.write_text(yaml.safe_dump(doc), encoding="utf-8")
     return path

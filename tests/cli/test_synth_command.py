@@ -1,14 +1,18 @@
+import json
 from pathlib import Path
 
+import pytest
+import yaml
 from click.testing import CliRunner
 
 from realim.cli import cli
+from realim.cli.synth_command import COMPRESSIONS, FORMATS, synth
 from realim.format.validate import validate_path
 
 
 def test_synth_writes_a_valid_dataset_and_never_overwrites(tmp_path: Path) -> None:
     out = tmp_path / "sim"
-    args = ["synth", "--canonical", str(out), "--buildings", "1", "--sequences", "1", "--minutes", "0.2", "--quiet"]
+    args = ["synth", "canonical", str(out), "--buildings", "1", "--sequences", "1", "--minutes", "0.2", "--quiet"]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     assert validate_path(out) == []
@@ -19,9 +23,55 @@ def test_synth_writes_a_valid_dataset_and_never_overwrites(tmp_path: Path) -> No
 
 
 def test_synth_bad_options_exit_2_without_output(tmp_path: Path) -> None:
-    result = CliRunner().invoke(cli, ["synth", "--canonical", str(tmp_path / "x"), "--minutes", "0", "--quiet"])
+    result = CliRunner().invoke(cli, ["synth", "canonical", str(tmp_path / "x"), "--minutes", "0", "--quiet"])
     assert result.exit_code == 2 and "outside 0.1..120" in result.stderr
+    result = CliRunner().invoke(cli, ["synth", "raw", str(tmp_path / "x"), "--formats", "ros9", "--quiet"])
+    assert result.exit_code == 2 and "'ros9' is not a valid BagFormat" in result.stderr
+    result = CliRunner().invoke(cli, ["synth", "raw", str(tmp_path / "x"), "--rig", "nope", "--quiet"])
+    assert result.exit_code == 2 and "no rig profile 'nope'" in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["synth", "--canonical", "x"], "No such option '--canonical'"),  # the flags of the old single command
+        (["synth", "canonical", "x", "--drop-rate", "0.1"], "No such option '--drop-rate'"),  # raw's, not canonical's
+        (["synth", "raw", "x", "--motion", "."], "No such option '--motion'"),
+        (["synth", "canonical"], "Missing argument 'OUT'"),
+    ],
+)
+def test_each_subcommand_takes_only_its_options(args: list[str], message: str, tmp_path: Path) -> None:
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 2 and message in result.stderr
+
+
+def test_subcommands_have_help_with_an_example_and_the_simulators_names() -> None:
+    from realim.sim.rosout import BagFormat, Compression
+
+    for name, command in synth.commands.items():
+        assert command.help and f"realim synth {name} " in command.help.partition("Example")[2], name
+    assert tuple(f.value for f in BagFormat) == FORMATS and tuple(c.value for c in Compression) == COMPRESSIONS
+
+
+def test_synth_raw_writes_a_recording_with_the_rig_and_faults_asked_for(tmp_path: Path) -> None:
+    from raw_recordings import SEQ, rig_of
+
+    from realim.format.sequence import read_sequence
+    from realim.raw.rig import rig_to_dict
+
+    rig = rig_of("formats")
+    rig_file = tmp_path / "rig.yaml"
+    rig_file.write_text(yaml.safe_dump(rig_to_dict(rig)), encoding="utf-8")
+    out = tmp_path / "raw"
+    args = ["synth", "raw", str(out), "--minutes", "0.1", "--rig", str(rig_file), "--formats", "mcap"]
+    result = CliRunner().invoke(cli, [*args, "--unclean-shutdown", "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (out / SEQ).iterdir()) == [f"{SEQ}.db", f"{SEQ}.mcap", "recording.json", "truth"]
+    manifest = json.loads((out / SEQ / "recording.json").read_text())
+    assert manifest["rig"] == rig.name and not manifest["rtabmap"]["clean_shutdown"]
+    assert validate_path(out / SEQ / "truth") == []
+    assert read_sequence(out / SEQ / "truth").meta.cameras == {"rear": rig.rear.mounted, "front": rig.front.mounted}
 
 
 def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch) -> None:

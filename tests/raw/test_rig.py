@@ -1,14 +1,17 @@
 import copy
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
 from realim.errors import ConvertError
 from realim.raw.rig import (
     CameraRole,
+    Mount,
     Transport,
     builtin_rigs,
     load_rig,
@@ -78,3 +81,25 @@ def test_unknown_names_and_missing_files(tmp_path: Path) -> None:
     bad.write_text("a: [1,", encoding="utf-8")
     with pytest.raises(ConvertError, match=r"bad.yaml: not valid YAML"):
         load_rig(bad)
+
+
+def test_mount_geometry_and_the_recorded_camera() -> None:
+    """The mount turns a level camera (optical z along base +x) by yaw, tilts it up, rolls it about its axis."""
+    rear = load_rig().rear
+    T = rear.mount.T_base_optical
+    tilt = math.radians(rear.mount.tilt_up_deg)
+    assert np.allclose(T[:3, 2], [-math.cos(tilt), 0.0, math.sin(tilt)])  # looks back, tilted up
+    assert np.allclose(T[:3, 0], [0.0, 0.0, -1.0], atol=np.sin(tilt))  # rolled 90 deg: image u runs down the world
+    assert np.allclose(T[:3, 3], rear.mount.xyz_m) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3))
+    level = Mount((0.0, 0.0, 1.0), 0.0, 0.0, 0.0).T_base_optical[:3, :3]
+    assert np.array_equal(level, [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    mounted = rear.mounted
+    assert mounted.camera == rear.camera and mounted.camera.distortion == rear.intrinsics.distortion
+    assert np.array_equal(mounted.T_base_optical, T)
+
+
+def test_a_mount_off_to_infinity_is_refused() -> None:
+    doc = copy.deepcopy(rig_to_dict(load_rig()))
+    doc["cameras"]["rear"]["mount"]["yaw_deg"] = math.inf
+    with pytest.raises(ConvertError, match="every value must be finite"):
+        rig_from_dict(doc, "rig.yaml")
