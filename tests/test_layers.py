@@ -24,6 +24,7 @@ LAYER_OF_PREFIX = (
     ("realim.sim", "sim"),
     ("realim.models", "models"),
     ("realim.viewer", "viewer"),
+    ("realim.figures", "figures"),
     ("realim.leaderboard", "leaderboard"),
     ("realim.cli", APPS),
     ("realim.demo", APPS),
@@ -40,6 +41,7 @@ ALLOWED = {
     "sim": {BASE, "format", "raw", "benchmark", "sim"},
     "models": {BASE, "format", "benchmark", "models"},
     "viewer": {BASE, "format", "benchmark", "viewer"},
+    "figures": {BASE, "format", "benchmark", "figures"},
     "leaderboard": {BASE, "format", "benchmark", "models", "leaderboard"},
 }
 

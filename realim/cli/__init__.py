@@ -22,11 +22,9 @@ CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 EXTRA_OF_MODULE = {
     **dict.fromkeys(("rosbags", "mcap", "mcap_ros1", "mcap_ros2", "cv2", "lz4", "open3d"), "convert"),
     **dict.fromkeys(("trimesh", "rtree"), "sim"),
-    "viser": "view",
+    **dict.fromkeys(("viser", "matplotlib"), "view"),
     "torch": "models",
-    **dict.fromkeys(
-        ("fastapi", "uvicorn", "sqlalchemy", "alembic", "jinja2", "httpx", "matplotlib", "psycopg"), "server"
-    ),
+    **dict.fromkeys(("fastapi", "uvicorn", "sqlalchemy", "alembic", "jinja2", "httpx", "psycopg"), "server"),
 }
 
 
