@@ -7,8 +7,9 @@ from pathlib import Path
 
 from realim.converters.options import ConvertOptions
 from realim.converters.pipeline import convert_recording
-
 from realim.errors import ConvertError
+
+__all__ = ["convert_many", "find_recording"]
 
 
 def find_recording(folder: Path) -> tuple[list[Path], Path]:

@@ -6,6 +6,8 @@ from realim.format.camera import MountedCamera, PinholeCamera
 from realim.raw.rtabmap.codecs import Calibration
 from realim.typing import NDArrayF64
 
+__all__ = ["mounted_from_calibration", "recorded_cameras"]
+
 
 def mounted_from_calibration(cal: Calibration) -> MountedCamera | None:
     """A keyframe's rtabmap camera model as the sequence records it (plumb-bob or no distortion only; else None)."""

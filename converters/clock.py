@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from realim.converters.stream import StampLog
 from realim.converters.timesync import IDENTITY, ClockMap, fit_floor, relative_clock
 
+__all__ = ["RearClock", "rear_clock"]
+
 
 @dataclass(frozen=True)
 class RearClock:

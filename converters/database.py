@@ -10,16 +10,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from realim.converters.cameras import mounted_from_calibration
-from realim.converters.environment import CloudParams, MapSource, keyframe_cloud, map_from_cloud
+from realim.converters.environment import CloudParams, OccupancyMapSource, keyframe_cloud, map_from_cloud
 from realim.converters.keyframes import front_keyframes
 from realim.converters.robot import database_keyframes
-
 from realim.format.camera import MountedCamera
 from realim.format.keyframes import Keyframe
 from realim.format.maps import OccupancyGrid
 from realim.format.sequence import PointCloud
 from realim.raw.rtabmap.grid import GridParams
 from realim.raw.rtabmap.reader import RtabmapDatabase
+
+__all__ = ["DatabaseProducts", "from_database"]
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class DatabaseProducts:
 
     cloud: PointCloud
     grid: OccupancyGrid
-    map_from: MapSource
+    map_from: OccupancyMapSource
     front: tuple[Keyframe, ...]
     front_camera: MountedCamera | None
     warnings: tuple[str, ...]
@@ -69,11 +70,11 @@ def from_database(
         cloud = keyframe_cloud(frames, params)
         grid = db.optimized_map()
         warnings = []
-        map_from = MapSource.OPT_MAP
+        map_from = OccupancyMapSource.OPT_MAP
         if grid is None:
             warnings.append("no Admin.opt_map: the occupancy map is rasterised from the cloud (Grid/* height limits)")
             grid = map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig_parameters))
-            map_from = MapSource.CLOUD
+            map_from = OccupancyMapSource.CLOUD
         front = front_keyframes(db, keyframes, keyframes_at_most)
         models = db.first_calibration()  # the camera model only: no image decoded again
         camera = mounted_from_calibration(models[0]) if models else None

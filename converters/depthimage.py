@@ -13,11 +13,13 @@ from typing import Any, Final
 
 import cv2
 import numpy as np
-from realim.converters.lift import window_pixels
 
+from realim.converters.lift import window_pixels
 from realim.errors import ConvertError
 from realim.raw.rtabmap.codecs import PNG_MAGIC
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayFloat, NDArrayInt
+
+__all__ = ["IMAGE", "decode_depth_message", "png16_pixels", "sample_depth"]
 
 IMAGE: Final = "sensor_msgs/msg/Image"
 _FILTER_NONE, _FILTER_UP = 0, 2

@@ -14,6 +14,8 @@ import numpy as np
 from realim.errors import ConvertError
 from realim.typing import NDArrayF32, NDArrayU8
 
+__all__ = ["CONF_CUTOFF", "KeypointDetector", "YoloV8Pose", "load_detector"]
+
 CONF_CUTOFF: Final = 0.5
 
 

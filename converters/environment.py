@@ -22,8 +22,10 @@ from realim.raw.rtabmap.codecs import Calibration
 from realim.raw.rtabmap.grid import GridParams, backproject, grid_from_cells, height_classes
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayU8
 
+__all__ = ["CloudParams", "OccupancyMapSource", "VoxelGrid", "keyframe_cloud", "map_from_cloud"]
 
-class MapSource(StrEnum):
+
+class OccupancyMapSource(StrEnum):
     """Where a converted sequence's occupancy map came from."""
 
     OPT_MAP = "opt_map"  # rtabmap's own (Admin.opt_map, written on a clean shutdown)

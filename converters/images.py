@@ -3,13 +3,15 @@
 from typing import Any, Final
 
 import numpy as np
-from realim.converters.topics import COMPRESSED, IMAGE
 
+from realim.converters.topics import COMPRESSED, IMAGE
 from realim.errors import ConvertError
 from realim.format.keyframes import JPEG_MAGIC
 from realim.raw.bags import Message
 from realim.raw.rtabmap.codecs import CorruptBlobError, decode_image, encode_image
 from realim.typing import NDArrayU8
+
+__all__ = ["JPEG_QUALITY", "jpeg_of", "rgb_of"]
 
 JPEG_QUALITY: Final = 90  # for keyframes re-encoded from raw images
 

@@ -11,16 +11,27 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
+
 from realim.converters.images import JPEG_QUALITY, jpeg_of
 from realim.converters.poses import KeyframePoses
 from realim.converters.timesync import ClockMap
-
 from realim.errors import ConvertError
 from realim.format.keyframes import JPEG_MAGIC, Camera, Keyframe
 from realim.raw.bags import Message, Recording
 from realim.raw.rtabmap.codecs import CorruptBlobError, decode_image, encode_image
 from realim.raw.rtabmap.reader import RtabmapDatabase
 from realim.typing import NDArrayF64, NDArrayInt
+
+__all__ = [
+    "KEYFRAMES_PER_CAMERA",
+    "KEYFRAME_GAP_S",
+    "REAR_KEYFRAME_TOLERANCE_S",
+    "RearKeyframes",
+    "front_keyframes",
+    "nearest",
+    "pick_keyframes",
+    "rear_keyframes",
+]
 
 KEYFRAME_GAP_S: Final = 2.0  # keyframe images: at most one every 2 s of recording per camera
 KEYFRAMES_PER_CAMERA: Final = 150  # and at most this many (a 10-minute recording spread evenly)

@@ -8,9 +8,11 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
-from realim.converters.detector import KeypointDetector
 
+from realim.converters.detector import KeypointDetector
 from realim.typing import NDArrayF32, NDArrayU8
+
+__all__ = ["COCO", "MIN_CONFIDENT", "KeypointFrame", "follow_person", "people_in_image", "people_of_message"]
 
 COCO: Final = 17
 MIN_CONFIDENT: Final = 3  # a person with fewer confident keypoints is not followed

@@ -26,6 +26,27 @@ from realim.format.camera import PinholeCamera
 from realim.format.skeleton import ROOT, Joint, hip_center
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt
 
+__all__ = [
+    "BONES",
+    "COCO",
+    "JOINT_SURFACE_DEPTH_M",
+    "OCCLUDERS",
+    "LiftParams",
+    "LiftedPerson",
+    "bone_lengths_of",
+    "depth_windows",
+    "fill_gaps",
+    "lift_keypoints",
+    "lift_person",
+    "refine_with_bones",
+    "reject_jumps",
+    "running_median",
+    "self_occluded",
+    "surface_depth",
+    "window_pixels",
+    "with_root",
+]
+
 COCO: Final = 17
 # Typical depth of each COCO joint centre behind the body surface a camera sees in front of it, metres:
 # anthropometric half-depths at the joint (nose tip and eyes are on the surface; hip joints sit deep in the
@@ -34,7 +55,7 @@ JOINT_SURFACE_DEPTH_M: Final = np.array(
     [0.02, 0.0, 0.0, 0.02, 0.02, 0.07, 0.07, 0.045, 0.045, 0.035, 0.035, 0.09, 0.09, 0.07, 0.07, 0.05, 0.05]
 )
 _TORSO: Final = (Joint.LEFT_SHOULDER, Joint.RIGHT_SHOULDER, Joint.LEFT_HIP, Joint.RIGHT_HIP)
-J = Joint
+J = Joint  # short for the tables below
 # Body segments that hide other joints, with a typical half-width, metres.
 OCCLUDERS: Final[tuple[tuple[tuple[int, int], float], ...]] = (
     ((J.LEFT_HIP, J.LEFT_SHOULDER), 0.1),

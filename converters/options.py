@@ -6,9 +6,10 @@ from realim.converters.detector import KeypointDetector
 from realim.converters.environment import CloudParams
 from realim.converters.keyframes import KEYFRAMES_PER_CAMERA
 from realim.converters.lift import LiftParams
-
 from realim.errors import ConvertError
 from realim.raw.rig import RigProfile, load_rig
+
+__all__ = ["ConvertOptions"]
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 from realim.format.sequence import Sequence, write_sequence
 
+__all__ = ["write_replacing"]
+
 
 def write_replacing(seq: Sequence, out: Path, *, force: bool) -> Path:
     """Write a sequence folder atomically; with force, an existing folder is replaced once the new one is complete.

@@ -11,6 +11,8 @@ from typing import Final
 
 from realim.raw.bags import Message
 
+__all__ = ["END_NS", "DepthPairing"]
+
 END_NS: Final = 2**62  # a stamp after every message: settles every frame still waiting
 
 

@@ -10,16 +10,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
 from realim.converters.keypoints import COCO, KeypointFrame
 from realim.converters.lift import LiftParams, fill_gaps, lift_person, reject_jumps
 from realim.converters.timesync import ClockMap
-
 from realim.errors import ConvertError
 from realim.format.camera import PinholeCamera
 from realim.format.sequence import HumanTrack, RobotTrack
 from realim.format.skeleton import ROOT, Joint
 from realim.geometry import interpolate_poses
 from realim.typing import NDArrayF32, NDArrayF64
+
+__all__ = ["KeypointStats", "person_track"]
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from realim.converters.cameras import recorded_cameras
 from realim.converters.clock import rear_clock
 from realim.converters.database import DatabaseProducts, from_database
@@ -37,7 +38,6 @@ from realim.converters.report import (
 from realim.converters.robot import robot_poses
 from realim.converters.stream import stream_recording
 from realim.converters.topics import Stream, resolve_topics
-
 from realim.format.camera import MountedCamera
 from realim.format.keyframes import Keyframe
 from realim.format.maps import OccupancyGrid
@@ -45,6 +45,8 @@ from realim.format.sequence import HumanTrack, PointCloud, RobotTrack, Sequence,
 from realim.io import refuse_existing
 from realim.raw.bags import Recording
 from realim.raw.rtabmap.reader import RtabmapDatabase
+
+__all__ = ["convert_recording"]
 
 
 @dataclass(frozen=True)

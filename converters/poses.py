@@ -17,6 +17,8 @@ from realim.format.sequence import PoseSource, RobotTrack
 from realim.geometry import interpolate_poses, invert
 from realim.typing import NDArrayF64, NDArrayInt
 
+__all__ = ["KEYFRAME_MATCH_S", "KeyframePoses", "keyframe_poses", "robot_track"]
+
 KEYFRAME_MATCH_S: Final = 1e-3  # an odometry stamp this close to a node stamp is that keyframe's pose
 
 

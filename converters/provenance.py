@@ -7,6 +7,8 @@ from typing import Final
 
 from realim.io import sha256_file
 
+__all__ = ["InputFile", "InputHashes", "input_files"]
+
 _CHUNK: Final = 1 << 22  # 4 MiB reads
 
 

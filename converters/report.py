@@ -12,18 +12,35 @@ from enum import Enum
 from typing import Any, Final
 
 import numpy as np
-from realim.converters.environment import MapSource
+
+from realim.converters.environment import OccupancyMapSource
 from realim.converters.person import KeypointStats
 from realim.converters.stream import StampLog
 from realim.converters.timesync import ClockMap
 from realim.converters.topics import Stream
-
 from realim.format.keyframes import Camera, Keyframe
 from realim.format.sequence import PoseSource, RobotTrack
 from realim.raw.bags import TopicInfo
 from realim.raw.rig import RigProfile
 from realim.raw.rtabmap.reader import RtabmapDatabase
 from realim.typing import NDArrayFloat
+
+__all__ = [
+    "CLOCK_REFERENCE",
+    "REPORTED_PARAMETERS",
+    "ClockReport",
+    "ConversionReport",
+    "EnvironmentReport",
+    "KeyframeCounts",
+    "RobotReport",
+    "RtabmapReport",
+    "Spread",
+    "SyncResiduals",
+    "TopicReport",
+    "dropped_frames",
+    "stream_rates_hz",
+    "stream_reports",
+]
 
 CLOCK_REFERENCE: Final = "front camera"  # the time base of every converted sequence
 REPORTED_PARAMETERS: Final = ("Grid/", "Rtabmap/", "Reg/")  # rtabmap parameter groups copied into the report
@@ -128,7 +145,7 @@ class RtabmapReport:
     parameters: dict[str, str]
 
     @classmethod
-    def of(cls, db: RtabmapDatabase, *, optimised_poses: bool, map_from: MapSource) -> "RtabmapReport":
+    def of(cls, db: RtabmapDatabase, *, optimised_poses: bool, map_from: OccupancyMapSource) -> "RtabmapReport":
         """The report of an open database, given what the conversion used of it."""
         kinds, counts = np.unique(db.links().types, return_counts=True)
         params = db.parameters
@@ -137,7 +154,7 @@ class RtabmapReport:
             nodes=db.count("Node"),
             links={str(int(k)): int(c) for k, c in zip(kinds, counts, strict=True)},
             optimised_poses=optimised_poses,
-            optimised_map=map_from is MapSource.OPT_MAP,
+            optimised_map=map_from is OccupancyMapSource.OPT_MAP,
             depth_format=db.depth_format(),
             parameters={k: params[k] for k in sorted(params) if k.startswith(REPORTED_PARAMETERS)},
         )
@@ -148,7 +165,7 @@ class EnvironmentReport:
     """The environment cloud and where the map came from."""
 
     cloud_points: int
-    map_from: MapSource
+    map_from: OccupancyMapSource
 
 
 @dataclass(frozen=True)

@@ -7,13 +7,15 @@ says what was assumed (odometry in another child frame, rtabmap without its opti
 from dataclasses import dataclass
 
 import numpy as np
+
 from realim.converters.poses import KeyframePoses, keyframe_poses, robot_track
 from realim.converters.stream import OdometryLog
-
 from realim.errors import ConvertError
 from realim.format.sequence import RobotTrack
 from realim.raw.rosmsgs import transforms_from_quaternions
 from realim.raw.rtabmap.reader import RtabmapDatabase
+
+__all__ = ["RobotPoses", "database_keyframes", "robot_poses"]
 
 
 def database_keyframes(db: RtabmapDatabase) -> tuple[KeyframePoses, bool]:

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 import numpy as np
+from tqdm import tqdm
+
 from realim.converters.depthimage import sample_depth
 from realim.converters.detector import KeypointDetector
 from realim.converters.images import rgb_of
@@ -24,13 +26,13 @@ from realim.converters.lift import LiftParams
 from realim.converters.pairing import END_NS, DepthPairing
 from realim.converters.tftree import StaticTree
 from realim.converters.topics import Stream
-from tqdm import tqdm
-
 from realim.format.camera import PinholeCamera
 from realim.raw.bags import Message, Recording
 from realim.raw.rig import RigProfile
 from realim.raw.rosmsgs import camera_from_info
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayI64
+
+__all__ = ["MAX_IN_FLIGHT", "OdometryLog", "StampLog", "StreamResult", "stream_recording"]
 
 MAX_IN_FLIGHT: Final = 16  # decoded depth frames waiting at most: bounds memory
 # A header's frame_id and what follows start at byte 12 in ROS 1 (seq, stamp) and in CDR (encapsulation, stamp).

@@ -14,6 +14,8 @@ from realim.errors import ConvertError
 from realim.raw.rosmsgs import transforms_from_quaternions
 from realim.typing import NDArrayF64
 
+__all__ = ["StaticTree"]
+
 
 class StaticTree:
     """Parent and transform (T_parent_child) of every frame seen on /tf_static."""

@@ -16,6 +16,8 @@ import numpy as np
 
 from realim.typing import NDArrayF64, NDArrayFloat
 
+__all__ = ["BIN_S", "IDENTITY", "ClockLine", "ClockMap", "fit_floor", "relative_clock"]
+
 BIN_S: Final = 2.0
 _MIN_BINS: Final = 3
 _REJECT_MAD: Final = 4.0

@@ -14,6 +14,8 @@ from realim.raw.bags import Recording
 from realim.raw.rig import RigProfile, Transport, transport_topic
 from realim.raw.rosmsgs import KEYPOINTS_TYPE, TFMESSAGE
 
+__all__ = ["CAMERA_INFO", "COMPRESSED", "IMAGE", "ODOMETRY", "Stream", "Topics", "resolve_topics"]
+
 IMAGE: Final = "sensor_msgs/msg/Image"
 COMPRESSED: Final = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO: Final = "sensor_msgs/msg/CameraInfo"

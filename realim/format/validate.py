@@ -7,18 +7,32 @@ from typing import Any, Final
 
 import numpy as np
 
+from realim.errors import FormatError
 from realim.format import dataset as ds
 from realim.format import sequence as sq
-from realim.errors import FormatError
+from realim.format.keyframes import KEYFRAMES_DIR, Camera
 from realim.format.maps import PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN, read_map_yaml, read_pgm
 from realim.format.skeleton import NUM_JOINTS, ROOT
 from realim.geometry import rotation_error
 from realim.io import read_json, read_npz, sha256_file
 from realim.schema import schema_errors
 
+__all__ = [
+    "COVERAGE_TOL",
+    "RATE_TOL",
+    "ROTATION_TOL",
+    "TIME_TOL_S",
+    "Problem",
+    "Problems",
+    "validate_dataset",
+    "validate_path",
+    "validate_sequence",
+]
+
 ROTATION_TOL: Final = 1e-6
 TIME_TOL_S: Final = 1e-6
 RATE_TOL: Final = 0.01  # relative agreement of the manifest's rates with the stamps
+COVERAGE_TOL: Final = 1e-4  # the report's track coverage is rounded to 4 decimals
 
 
 @dataclass(frozen=True)
@@ -253,7 +267,49 @@ def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
     problems.extend(_cloud_problems(folder / sq.CLOUD_FILE, manifest))
     problems.extend(_array_description_problems(folder, manifest, loaded))
     problems.extend(_camera_problems(folder / sq.MANIFEST, manifest))
+    if not any(p.field.split(".")[0] == "report" for p in problems):  # else the schema has said what is wrong
+        problems.extend(_report_problems(folder / sq.MANIFEST, manifest, loaded.get(sq.ROBOT_FILE, {})))
     return problems
+
+
+def _report_problems(path: Path, manifest: dict[str, Any], robot: dict[str, np.ndarray]) -> Problems:
+    """A conversion report must agree with the files it describes (the schema has checked its fields).
+
+    Simulator truth (a report with `sim`) carries none of the fields compared here.
+    """
+    report = manifest.get("report")
+    if not isinstance(report, dict) or "sim" in report or "robot" not in report:
+        return
+    if "source" in robot:  # the robot poses by source: "poses" is all of them
+        source = robot["source"]
+        held = {"poses": int(source.shape[0])} | {
+            s.name.lower(): int((source == s).sum()) for s in sq.PoseSource if s is not sq.PoseSource.TRUTH
+        }
+        for key, value in held.items():
+            if report["robot"][key] != value:
+                yield Problem(path, f"report.robot.{key}", f"is {report['robot'][key]}, {sq.ROBOT_FILE} holds {value}")
+    described = manifest.get("arrays", {}).get(f"{sq.CLOUD_FILE}:vertex", {}).get("shape")
+    points = report["environment"]["cloud_points"]
+    if isinstance(described, list) and described[:1] != [points]:
+        yield Problem(path, "report.environment.cloud_points", f"is {points}, {sq.CLOUD_FILE} holds {described[0]}")
+    files = manifest.get("files", {})
+    for camera in Camera:
+        held = sum(name.startswith(f"{KEYFRAMES_DIR}/") and name.endswith(f"_{camera.value}.jpg") for name in files)
+        if report["keyframes"][camera.value] != held:
+            yield Problem(
+                path, f"report.keyframes.{camera.value}", f"is {report['keyframes'][camera.value]}, files list {held}"
+            )
+    kp = report["keypoints"]
+    if abs(report["track_coverage"] - kp["lifted_frames"] / kp["messages"]) > COVERAGE_TOL:
+        yield Problem(
+            path,
+            "report.track_coverage",
+            f"is {report['track_coverage']}, keypoints give {kp['lifted_frames']}/{kp['messages']}",
+        )
+    if not kp["lifted_frames"] <= kp["depth_matched"] <= kp["with_person"] <= kp["messages"]:
+        yield Problem(path, "report.keypoints", "needs lifted_frames <= depth_matched <= with_person <= messages")
+    if report["rtabmap"]["optimised_map"] != (report["environment"]["map_from"] == "opt_map"):
+        yield Problem(path, "report.rtabmap.optimised_map", "disagrees with environment.map_from")
 
 
 def _camera_problems(path: Path, manifest: dict[str, Any]) -> Problems:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from raw_recordings import SEQ, converted, empty_bag, recording, rig_of
+
 from realim.converters.convert import (
     KEYFRAME_GAP_S,
     ConvertOptions,
@@ -19,14 +20,15 @@ from realim.converters.convert import (
     pick_keyframes,
 )
 from realim.converters.images import jpeg_of
-
 from realim.errors import ConvertError, OutputExistsError
 from realim.format.keyframes import Camera, find_keyframes, read_jpeg
-from realim.format.sequence import PoseSource, read_sequence
+from realim.format.sequence import PoseSource, Sequence, read_sequence
 from realim.format.validate import validate_path
+from realim.geometry import interpolate_poses, invert
 from realim.raw.bags import Message
 from realim.raw.rig import rig_to_dict
 from realim.raw.rosmsgs import RosVersion
+from realim.roundtrip import compare
 from realim.sim.recording import TRUTH_DIR
 from realim.sim.rosout import MessageFactory
 
@@ -101,6 +103,57 @@ def test_faults_are_found_and_reported(tmp_path_factory: pytest.TempPathFactory)
     assert "no optimised poses" in text and "rasterised from the cloud" in text and "tolerant scan read" in text
     seq = read_sequence(out)
     assert (seq.robot.source == PoseSource.ODOMETRY).all()
+
+
+def _in_base(seq: Sequence, t: np.ndarray, joints_map: np.ndarray) -> np.ndarray:
+    """(F, 18, 3) joints in the robot's base frame at times t, by the sequence's own robot poses."""
+    T_base_map = invert(interpolate_poses(t, seq.robot.t, seq.robot.T_map_base))
+    return np.einsum("nij,nkj->nki", T_base_map[:, :3, :3], joints_map) + T_base_map[:, None, :3, 3]
+
+
+def test_the_faulty_recording_against_its_truth(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Drops, a drifting rear clock, LZ4 split bags, an unfinished bag and rtabmap killed: still within budget.
+
+    Without rtabmap's optimised poses the robot track is the odometry, which drifts from the truth; what the
+    converter itself does (clock, lift) is judged relative to the robot, where that drift cancels, against the
+    budgets of default detector noise (docs/convert.md): 60 mm MPJPE, 30 mm root path. In `map`, the joints may be
+    off by at most that plus the robot's own drift; the odometry's drift stays within 2 % of the distance travelled.
+    """
+    out = converted(tmp_path_factory, "faulty")
+    seq, truth = read_sequence(out), read_sequence(recording(tmp_path_factory, "faulty") / TRUTH_DIR)
+    a = compare(seq, truth)
+    assert a.frames > 50 and a.coverage > 0.5  # 6 s at 15 Hz, 5 % of the images dropped
+    h = seq.human
+    keep = ~h.interpolated & (h.t >= truth.human.t[0]) & (h.t <= truth.human.t[-1])
+    t = h.t[keep]
+    flat = truth.human.joints_map.reshape(truth.human.t.size, -1).astype(np.float64)
+    truth_at = np.stack([np.interp(t, truth.human.t, flat[:, k]) for k in range(flat.shape[1])], -1).reshape(-1, 18, 3)
+    err_mm = np.linalg.norm(_in_base(seq, t, h.joints_map[keep]) - _in_base(truth, t, truth_at), axis=-1) * 1e3
+    assert np.nanmean(err_mm[:, :17]) <= 60.0 and a.root_relative_mpjpe_mm <= 60.0
+    assert np.nanmean(err_mm[:, 17]) <= 30.0  # the root relative to the robot (3D; the path budget is 2D)
+    path_m = np.linalg.norm(np.diff(truth.robot.T_map_base[:, :2, 3], axis=0), axis=1).sum()
+    assert a.robot_position_max_mm <= 20.0 + 0.02 * path_m * 1e3 and a.robot_heading_max_deg <= 2.0
+    assert a.mpjpe_mm <= 60.0 + a.robot_position_max_mm
+    assert a.map_occupied_agreement >= 0.8  # rasterised from a cloud posed by the drifting odometry
+
+
+def test_the_clock_offset_and_drift_are_those_simulated(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """The report's rear clock against recording.json's faults: the rear stamps run ahead by offset + drift * t.
+
+    Mapping rear stamps into the front clock subtracts that; over the whole recording the fitted map stays within
+    0.5 ms of the simulated one (the offset alone is 40 ms, the drift adds 0.1 ms per second).
+    """
+    rec = recording(tmp_path_factory, "faulty")
+    manifest = json.loads((rec / "recording.json").read_text())
+    faults, duration_s = manifest["faults"], manifest["duration_s"]
+    assert faults["clock_offset_ms"] != 0 and faults["clock_drift_ppm"] != 0  # the test needs both
+    clock = json.loads((converted(tmp_path_factory, "faulty") / "sequence.json").read_text())["report"]["clock"]
+    assert clock["rear_offset_ms"] == pytest.approx(-faults["clock_offset_ms"], abs=2.0)
+    assert clock["rear_drift_ppm"] == pytest.approx(-faults["clock_drift_ppm"], abs=50.0)
+    since_start_s = np.linspace(0.0, duration_s, 50)  # the fit's t0 is the first front stamp, the recording's start
+    fitted_ms = clock["rear_offset_ms"] + clock["rear_drift_ppm"] * 1e-3 * since_start_s
+    simulated_ms = -(faults["clock_offset_ms"] + faults["clock_drift_ppm"] * 1e-3 * since_start_s)
+    assert np.abs(fitted_ms - simulated_ms).max() <= 0.5
 
 
 @pytest.mark.parametrize("name", ["formats", "faulty"])

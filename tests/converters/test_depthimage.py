@@ -5,9 +5,9 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+
 from realim.converters.depthimage import decode_depth_message, png16_pixels, sample_depth
 from realim.converters.lift import depth_windows
-
 from realim.errors import ConvertError
 from realim.raw.rosmsgs import RosVersion
 from realim.raw.rtabmap.codecs import encode_png16
@@ -26,7 +26,8 @@ def compressed(png: bytes, fmt: str = DEPTH_FORMAT, header: bytes = COMPRESSED_D
 def test_partial_png_decode_matches_opencv() -> None:
     rows, cols = RNG.integers(0, 60, 200), RNG.integers(0, 80, 200)
     up = encode_png16(DEPTH, level=1, fast=True)
-    assert np.array_equal(png16_pixels(up, rows, cols), DEPTH[rows, cols])
+    picked = png16_pixels(up, rows, cols)
+    assert picked is not None and np.array_equal(picked, DEPTH[rows, cols])
     adaptive = encode_png16(DEPTH, level=6)  # libpng's adaptive filters: Sub/Avg/Paeth rows as well
     got = png16_pixels(adaptive, rows, cols)
     assert got is None or np.array_equal(got, DEPTH[rows, cols])

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from raw_recordings import SEQ, recording, rig_of
+
 from realim.converters.convert import ConvertOptions, convert_many, convert_recording, find_recording
 from realim.converters.detector import load_detector
-
 from realim.errors import ConvertError
 from realim.format.validate import validate_path
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 from raw_recordings import converted, recording
-from realim.converters.environment import map_from_cloud
 
+from realim.converters.environment import map_from_cloud
 from realim.errors import ConvertError
 from realim.format.maps import FREE, OCCUPIED, UNKNOWN
 from realim.format.sequence import read_sequence

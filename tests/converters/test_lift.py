@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from realim.converters.lift import (
     JOINT_SURFACE_DEPTH_M,
     LiftParams,
@@ -7,16 +8,41 @@ from realim.converters.lift import (
     depth_windows,
     fill_gaps,
     lift_keypoints,
+    lift_person,
     refine_with_bones,
     reject_jumps,
     self_occluded,
     surface_depth,
 )
-
 from realim.format.camera import PinholeCamera
-from realim.format.skeleton import Joint
+from realim.format.skeleton import ROOT, Joint
 
 CAM = PinholeCamera(640, 360, 455.0, 455.0, 319.75, 179.75, (0.04, -0.06, 0.0002, -0.0004, 0.015))
+PORTRAIT = PinholeCamera(360, 640, 400.0, 402.0, 181.0, 318.0, (0.0, 0.0, 0.0, 0.0, 0.0))
+# A person standing, facing -y, in their own frame (x right, z up), metres: COCO-17 order.
+STANDING = np.array(
+    [
+        [0.0, -0.10, 1.60],  # nose
+        [-0.03, -0.08, 1.65],
+        [0.03, -0.08, 1.65],  # eyes (left is +x seen from the front: the person's left)
+        [-0.07, 0.0, 1.62],
+        [0.07, 0.0, 1.62],  # ears
+        [-0.18, 0.0, 1.42],
+        [0.18, 0.0, 1.42],  # shoulders
+        [-0.22, 0.0, 1.12],
+        [0.22, 0.0, 1.12],  # elbows
+        [-0.24, -0.05, 0.85],
+        [0.24, -0.05, 0.85],  # wrists
+        [-0.10, 0.0, 0.95],
+        [0.10, 0.0, 0.95],  # hips
+        [-0.10, -0.02, 0.50],
+        [0.10, -0.02, 0.50],  # knees
+        [-0.10, 0.0, 0.08],
+        [0.10, 0.0, 0.08],  # ankles
+    ]
+)
+# A camera 2.5 m in front of the person at 1 m height, looking at them along +y (optical z), y down.
+R_MAP_OPTICAL = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 
 def test_windows_keep_the_person_and_drop_background_and_holes() -> None:
@@ -98,3 +124,51 @@ def test_jumps_are_dropped() -> None:
     out, dropped = reject_jumps(joints)
     assert np.isnan(out[7, Joint.LEFT_WRIST]).all() and np.isfinite(out[7, Joint.NOSE]).all()
     assert dropped.tolist() == [i == 10 for i in range(15)]
+
+
+def _seen(joints_map: np.ndarray, T_map_optical: np.ndarray, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    """Keypoints and the z-depth of the body surface in front of each joint, as an RGB-D camera sees them."""
+    T_optical_map = np.linalg.inv(T_map_optical)
+    joints_cam = joints_map @ T_optical_map[:3, :3].T + T_optical_map[:3, 3]
+    unit = joints_cam / np.linalg.norm(joints_cam, axis=1, keepdims=True)
+    surface = joints_cam - unit * JOINT_SURFACE_DEPTH_M[:, None]
+    uv, inside = camera.project(surface)
+    assert inside.all()
+    return uv, surface[:, 2]
+
+
+def test_lift_person_recovers_the_joints_in_map_from_arrays_alone() -> None:
+    """Keypoints and depth rendered from a known skeleton and camera poses, two camera models: lifted back exactly.
+
+    Frame 3 has no depth (NaN throughout), frame 5's nose is below the confidence cut-off (NaN), and frame 7's
+    left wrist has a depth hole: it is placed on its ray at the person's forearm length, where it truly is.
+    """
+    f, cameras = 12, (CAM, PORTRAIT)
+    truth = np.zeros((f, 17, 3))
+    uv, windows = np.zeros((f, 17, 2)), np.zeros((f, 17, 9), np.float32)
+    T_map_optical = np.tile(np.eye(4), (f, 1, 1))
+    camera_index = np.arange(f) % 2
+    for i in range(f):
+        walk = np.array([0.05 * i, 0.1 * i, 0.0])
+        truth[i] = STANDING + walk
+        T_map_optical[i, :3, :3] = R_MAP_OPTICAL
+        T_map_optical[i, :3, 3] = walk + np.array([0.02 * i, -2.5, 1.0])  # the camera keeps ahead, drifting sideways
+        uv[i], z = _seen(truth[i], T_map_optical[i], cameras[camera_index[i]])
+        windows[i] = z[:, None]
+    conf = np.full((f, 17), 0.9, np.float32)
+    conf[5, Joint.NOSE] = 0.3
+    windows[7, Joint.LEFT_WRIST] = 0.0
+    observed = np.arange(f) != 3
+
+    lifted = lift_person(uv, conf, windows, observed, camera_index, cameras, T_map_optical)
+
+    want = np.concatenate([truth, truth[:, [Joint.LEFT_HIP, Joint.RIGHT_HIP]].mean(axis=1, keepdims=True)], axis=1)
+    known = np.isfinite(lifted.joints_map).all(axis=-1)
+    expect_known = np.ones((f, 18), dtype=bool)
+    expect_known[3] = False
+    expect_known[5, Joint.NOSE] = False
+    assert (known == expect_known).all()
+    assert np.abs(lifted.joints_map[known] - want[known]).max() < 1e-6
+    assert lifted.moved.sum() == 1 and lifted.moved[7, Joint.LEFT_WRIST]
+    assert np.isfinite(lifted.joints_map[7, ROOT]).all() and not lifted.hidden.any()
+    assert lifted.no_depth_share == pytest.approx(1 / (11 * 17 - 1))  # the hole, of the confident observed keypoints

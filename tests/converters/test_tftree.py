@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-from realim.converters.tftree import StaticTree
 
+from realim.converters.tftree import StaticTree
 from realim.errors import ConvertError
 from realim.geometry import rot_z, se3
 from realim.raw.rosmsgs import RosVersion

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from realim.converters.timesync import fit_floor, relative_clock
 
 
@@ -17,7 +18,9 @@ def test_relative_clock_recovers_offset_and_drift(offset_ms: float, drift_ppm: f
     rear = stream(rng, t, offset_ms * 1e-3, drift_ppm * 1e-6)
     front = stream(rng, t[::2], 0.0, 0.0)
     t0 = front[0][0]
-    clock = relative_clock(fit_floor(*rear, t0), fit_floor(*front, t0))
+    rear_line, front_line = fit_floor(*rear, t0), fit_floor(*front, t0)
+    assert rear_line is not None and front_line is not None  # 120 s: 60 bins
+    clock = relative_clock(rear_line, front_line)
     corrected = clock.apply(rear[0])
     assert np.abs(corrected - t).max() < 0.5e-3  # back on the true (front) clock within half a millisecond
     assert clock.offset_s == pytest.approx(-offset_ms * 1e-3, abs=0.5e-3)
