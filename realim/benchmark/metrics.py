@@ -14,6 +14,7 @@ from enum import StrEnum, unique
 from typing import Final
 
 import numpy as np
+from scipy import special
 
 from realim.benchmark.protocol import Horizon
 from realim.format.maps import OccupancyGrid
@@ -42,10 +43,11 @@ __all__ = [
 # A test set of at least this many sequences is resampled by whole sequences: with fewer, a cluster bootstrap
 # has too few distinct resamples (2 sequences: 3) and its intervals fall well short of their coverage.
 MIN_CLUSTER_SEQUENCES: Final = 20
-# Blocks within a sequence span this many window lengths of grid frames (2 x 30 frames = 12 s under realim-v1):
-# errors of windows one window length apart are uncorrelated on Sim-IM (docs/protocol.md, Intervals), and the
-# circular-block variance falls short by about (correlation reach) / (block length), so twice the reach.
-BLOCK_WINDOW_LENGTHS: Final = 2
+# Blocks within a sequence span this many window lengths of grid frames (4 x 30 frames = 24 s under realim-v1).
+# Errors of windows one window length apart are nearly uncorrelated on Sim-IM, but the circular-block variance
+# falls short by about (mean correlation lag) / (block length): 2 window lengths covered 92.6 %, 4 covered
+# 94.2 % of a synthetic truth whose correlation reaches 25 windows (docs/protocol.md, Intervals).
+BLOCK_WINDOW_LENGTHS: Final = 4
 _MAX_CHUNK: Final = 2_000_000  # rounds x candidates per chunk of the count matrix (8 MB in float32)
 _FEW_DRAWS: Final = 256  # up to this many blocks per round are added up one by one
 
@@ -227,7 +229,7 @@ def resampling(
 
     Returns:
         The design. Blocks span BLOCK_WINDOW_LENGTHS window lengths of frames: in windows, that span divided by
-        the median step between the sequence's window starts (60 windows at stride 1; 1 where windows are
+        the median step between the sequence's window starts (120 windows at stride 1; 1 where windows are
         further apart than a block, as on hidden-phase sets), at most the sequence's window count.
     """
     seq = np.asarray(seq_of_window, dtype=np.int64)
@@ -324,43 +326,62 @@ def bootstrap_means(per_window: NDArrayFloat, design: Resampling, *, rounds: int
         return totals[:, :h] / totals[:, h:]
 
 
-def percentile_interval(means: NDArrayFloat, level: float = 0.95) -> NDArrayF64:
-    """Equal-tailed percentile interval of bootstrap means.
+def _tail(alpha: float, units: int | None) -> float:
+    """The share cut from each tail by the expanded percentile interval (Hesterberg 2015, The American
+    Statistician 69(4)): the bootstrap spread of a mean of few units is too narrow by sqrt((B - 1) / B) and its
+    normal tails too thin, so the tails are moved out to where the normal quantile equals
+    sqrt(B / (B - 1)) t_{B-1} (B independent units: blocks, sequences or windows drawn per round). Large B
+    gives alpha / 2."""
+    if units is None or units < 2:
+        return alpha / 2.0
+    return float(special.ndtr(-math.sqrt(units / (units - 1)) * special.stdtrit(units - 1, 1.0 - alpha / 2.0)))
+
+
+def percentile_interval(means: NDArrayFloat, level: float = 0.95, *, units: int | None = None) -> NDArrayF64:
+    """Equal-tailed percentile interval of bootstrap means, expanded for few resampled units.
 
     Args:
         means: (R, H) resampled means.
         level: coverage.
+        units: independent units drawn per round (`Resampling.units`); None for the plain percentile interval.
 
     Returns:
         (H, 2) lower and upper bounds; NaN for a column without a resampled mean.
     """
-    alpha = (1.0 - level) / 2.0
+    tail = _tail(1.0 - level, units)
     quantile = np.nanquantile if np.isnan(means).any() else np.quantile
     with np.errstate(invalid="ignore"):
-        bounds = quantile(means, [alpha, 1.0 - alpha], axis=0)
+        bounds = quantile(means, [tail, 1.0 - tail], axis=0)
     return np.asarray(bounds, dtype=np.float64).T
 
 
-def bootstrap_p_value(means: NDArrayFloat) -> NDArrayF64:
-    """Two-sided p-value of "the mean is zero" from bootstrap means of a difference, per column.
+def bootstrap_p_value(estimate: NDArrayFloat, means: NDArrayFloat, *, units: int | None = None) -> NDArrayF64:
+    """Two-sided p-value of "the mean is zero" from a mean difference and its bootstrap spread, per column.
 
-    Twice the smaller tail share of resamples at or beyond zero, each counted with the observed set itself
-    ((1 + count) / (1 + R)), so p is never 0 and the smallest value is 2 / (R + 1). It is the dual of the
-    percentile interval: p < 1 - level exactly when that interval leaves out zero (up to quantile interpolation).
+    t = estimate / sd of the bootstrap means, referred to Student's t with B - 1 degrees of freedom after the
+    same sqrt(B / (B - 1)) expansion `percentile_interval` makes, so p < 1 - level where that interval leaves
+    out zero (exactly for a normal bootstrap distribution; near the boundary a skewed one may disagree). Not a
+    tail count of the resamples: those cannot go below 1 / R, and Holm's adjustment over many horizons would
+    turn that floor into a false "no difference".
 
     Args:
+        estimate: (H,) observed mean differences.
         means: (R, H) resampled mean differences.
+        units: independent units drawn per round (`Resampling.units`); None for a normal reference.
 
     Returns:
-        (H,) p-values in (0, 1]; NaN for a column without a resampled mean.
+        (H,) p-values in [0, 1]: 1 where the difference and its spread are both zero (identical forecasts), 0
+        where a non-zero difference does not vary at all; NaN for a column without a resampled mean.
     """
-    finite = np.isfinite(means)
-    r = finite.sum(0)
-    below = ((means <= 0) & finite).sum(0)
-    above = ((means >= 0) & finite).sum(0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.minimum(1.0, 2.0 * (1.0 + np.minimum(below, above)) / (1.0 + r))
-    return np.where(r > 0, p, np.nan)
+        spread = np.nanstd(means, axis=0) if np.isnan(means).any() else np.std(means, axis=0)
+        spread = np.where(spread <= 1e-12 * np.maximum(np.abs(estimate), 1e-300), 0.0, spread)  # rounding only
+        t = np.where(estimate == 0, 0.0, np.abs(estimate) / spread)
+        if units is None or units < 2:
+            p = 2.0 * special.ndtr(-t)
+        else:
+            p = 2.0 * special.stdtr(units - 1, -t * math.sqrt((units - 1) / units))
+    return np.where(np.isfinite(estimate) & np.isfinite(spread), p, np.nan)
 
 
 def holm(p_values: NDArrayFloat) -> NDArrayF64:
@@ -398,4 +419,4 @@ def bootstrap_ci(per_window: NDArrayFloat, *, rounds: int = 1000, level: float =
     """
     w = per_window.shape[0]
     design = Resampling(IntervalMethod.WINDOWS, np.zeros(w, dtype=np.int64), (1,) if w else (), None)
-    return percentile_interval(bootstrap_means(per_window, design, rounds=rounds, seed=seed), level)
+    return percentile_interval(bootstrap_means(per_window, design, rounds=rounds, seed=seed), level, units=w)

@@ -330,7 +330,8 @@ def _ci(
 ) -> Intervals:
     """95 % bootstrap intervals of path and pose at each horizon, in mm (one set of resamples for both)."""
     columns = path_h if pose_h is None else np.concatenate([path_h, pose_h], axis=1)
-    bounds = percentile_interval(bootstrap_means(columns, design, rounds=rounds, seed=SEED), LEVEL) * MM
+    means = bootstrap_means(columns, design, rounds=rounds, seed=SEED)
+    bounds = percentile_interval(means, LEVEL, units=design.units) * MM
     h = len(labels)
     return {
         "path_mm": horizon_ci(bounds[:h], labels),
