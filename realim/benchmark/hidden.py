@@ -99,10 +99,11 @@ def window_support(index: WindowIndex) -> tuple[NDArrayF64, NDArrayF64]:
 def hidden_mask(index: WindowIndex, actors: Sequence[str]) -> NDArrayBool:
     """(W,) True for the windows of `index` a hidden phase scores and serves, by the protocol's `hidden` rule.
 
-    Windows of one actor are taken in order of their history's first source stamp (then index order); each is
-    kept when that stamp lies more than `guard_s` after the last source stamp of the previous kept window's
-    future. The earliest-first choice keeps the most windows any such choice can, and is stable when a sequence
-    grows at its end or another actor's sequences are added.
+    Windows of one actor are taken in order of their future's last source stamp (then index order); each is
+    kept when its history's first source stamp lies more than `guard_s` after the last source stamp of the
+    previous kept window's future. Taking the earliest-ending window first keeps the most windows any such
+    choice can (as in interval scheduling), and is stable when a sequence grows at its end or another actor's
+    sequences are added.
 
     Args:
         index: a set's windows under the protocol.
@@ -121,7 +122,7 @@ def hidden_mask(index: WindowIndex, actors: Sequence[str]) -> NDArrayBool:
     for actor in np.unique(actor_of_window):
         rows = np.flatnonzero(actor_of_window == actor)
         end_s = -np.inf
-        for row in rows[np.lexsort((rows, first[rows]))]:
+        for row in rows[np.lexsort((rows, last[rows]))]:
             if first[row] > end_s + guard_s:
                 keep[row] = True
                 end_s = last[row]

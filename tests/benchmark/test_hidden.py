@@ -212,6 +212,38 @@ def test_one_time_line_per_actor() -> None:
     assert first[1] <= last[1] + V1.hidden.guard_s  # type: ignore[union-attr]  # separate actors: no guard needed
 
 
+def allowed(rows: list[int], first: np.ndarray, last: np.ndarray, guard_s: float) -> bool:
+    """Whether windows may be kept together: of any two, the later-ending one's history starts more than guard_s
+    after the other's future ends."""
+    ordered = sorted(rows, key=lambda r: last[r])
+    return all(first[b] > last[a] + guard_s for i, a in enumerate(ordered) for b in ordered[i + 1 :])
+
+
+def test_the_rule_keeps_the_most_windows_possible() -> None:
+    """Against brute force over every subset: two sequences of one actor overlapping in time, random supports."""
+    tiny = protocol_from_json(doc(history=2, future=1, hidden={"guard_s": 0.5},
+                                  actor_frame={"origin": "root_last_history",
+                                               "heading": {"method": "displacement", "from_frame": -2, "to_frame": -1}},
+                                  horizons=[{"label": "x", "frames": [0]}], means=[]))  # fmt: skip
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        tracks, starts = [], []
+        for offset in (0.0, rng.uniform(0, 2)):
+            stamps = offset + np.cumsum(rng.uniform(0.05, 0.6, size=8))
+            support = np.stack([stamps - rng.uniform(0, 0.1, 8), stamps + rng.exponential(0.4, 8)], axis=-1)
+            support = np.maximum.accumulate(support, axis=0)
+            tracks.append(replace(resample_track(walking_track(T0 + np.arange(0, 2, 0.2)), 5.0, 0.4),
+                                  support_s=support))  # fmt: skip
+            starts.append(np.arange(6))
+        index = WindowIndex(tiny, ("p", "q"), tuple(tracks), tuple(starts), np.array([0, 6, 12]))
+        first = np.concatenate([t.support_s[st, 0] for t, st in zip(tracks, starts, strict=True)])
+        last = np.concatenate([t.support_s[st + 2, 1] for t, st in zip(tracks, starts, strict=True)])
+        subsets = ([r for r in range(12) if m >> r & 1] for m in range(1 << 12))
+        best = max(len(rows) for rows in subsets if allowed(rows, first, last, 0.5))
+        keep = hidden_mask(index, ["one", "one"])
+        assert allowed(np.flatnonzero(keep).tolist(), first, last, 0.5) and int(keep.sum()) == best
+
+
 def test_hidden_export_serves_inputs_only(sim_dataset: Path, tmp_path: Path) -> None:
     ds = open_dataset(sim_dataset)
     out = tmp_path / "hidden.npz"
