@@ -24,6 +24,7 @@ LAYER_OF_PREFIX = (
     ("realim.sim", "sim"),
     ("realim.models", "models"),
     ("realim.viewer", "viewer"),
+    ("realim.followahead", "followahead"),
     ("realim.figures", "figures"),
     ("realim.leaderboard", "leaderboard"),
     ("realim.cli", APPS),
@@ -41,6 +42,8 @@ ALLOWED = {
     "sim": {BASE, "format", "raw", "benchmark", "sim"},
     "models": {BASE, "format", "benchmark", "models"},
     "viewer": {BASE, "format", "benchmark", "viewer"},
+    # the task score: reads prediction files and sequences, the rig profile for the robot; never the simulator
+    "followahead": {BASE, "format", "raw", "benchmark", "followahead"},
     "figures": {BASE, "format", "benchmark", "figures"},
     "leaderboard": {BASE, "format", "benchmark", "models", "leaderboard"},
 }

@@ -63,6 +63,9 @@ odometry: {topic: /odometry/filtered, rate_hz: 30, child_frame: base_link}
 visual_odometry: {topic: /rtabmap/odom, rate_hz: 15, child_frame: base_link}
 grid_map: {topic: /rtabmap/grid_map, rate_hz: 0.2}
 tf: {topic: /tf, static_topic: /tf_static, rate_hz: 20}
+# The base (not in the paper): Sim-IM's robot (docs/sim/walkers-and-robot.md), a 0.3 m disc, forward only,
+# 2 m/s and 1.5 rad/s at most; the follow-ahead task drives it within these.
+base: {footprint_radius_m: 0.3, v_max_mps: 2.0, w_max_rad_s: 1.5}
 rtabmap:
   keyframe_rate_hz: 1.0
   # The paper's settings, written into the database's Info.parameters; the rest are rtabmap 0.20 defaults.

@@ -1,0 +1,433 @@
+"""The follow-ahead task: the person replays a recorded track, the robot drives ahead of them under each of the
+three controllers, and the rear camera's view is scored (the paper's Table III).
+
+The person does not react to the robot. Every stride-1 window of the scored set gives one control step: at the
+window's last history frame (the robot's "now") the controller sees the history, the DP + forecast planner the
+prediction file's forecast of that window, the DP + ground truth planner the window's true future. Runs of
+consecutive windows are episodes: each starts with the robot placed ahead of the person (the same pose for all
+three controllers) and scores every frame of the run.
+"""
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum, unique
+from pathlib import Path
+
+import numpy as np
+
+from realim import __version__
+from realim.benchmark.prediction import Prediction, read_prediction
+from realim.benchmark.protocol import Protocol
+from realim.benchmark.windows import ResampledTrack, WindowIndex, split_index
+from realim.errors import ProtocolError, SubmissionError
+from realim.followahead.body import BodyParams, FrameFigures, view_figures
+from realim.followahead.dp import DPParams, Lattice, build_lattice, plan_dp
+from realim.followahead.myopic import MyopicController, MyopicParams, PersonFilter
+from realim.followahead.robot import FreeSpace, RobotModel, safe_step
+from realim.followahead.table import CONTROLLERS, ControllerFigures, FollowAheadRecord, SequenceFigures, summarise
+from realim.followahead.view import ViewModel
+from realim.format.dataset import DatasetReader
+from realim.format.maps import OccupancyGrid
+from realim.format.skeleton import NUM_JOINTS, ROOT, Joint
+from realim.geometry import wrap_angle
+from realim.raw.rig import RigProfile, load_rig
+from realim.typing import NDArrayF64, NDArrayFloat, NDArrayInt
+
+__all__ = [
+    "Controller",
+    "Drive",
+    "Episode",
+    "TaskParams",
+    "TaskSetup",
+    "drive_episode",
+    "episodes_of",
+    "person_yaw",
+    "score_followahead",
+    "start_pose",
+]
+
+
+@unique
+class Controller(StrEnum):
+    """The three controllers of Table III."""
+
+    MYOPIC = "myopic"
+    DP_FORECAST = "dp_forecast"
+    DP_TRUTH = "dp_truth"
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    """Settings of the task (the paper states none of them; docs/followahead.md gives the reasons).
+
+    Attributes:
+        dp: the planner's lattice and costs.
+        myopic: the myopic controller's filter and gains.
+        body: the detection rule and raster of the view figures.
+    """
+
+    dp: DPParams = field(default_factory=DPParams)
+    myopic: MyopicParams = field(default_factory=MyopicParams)
+    body: BodyParams = field(default_factory=BodyParams)
+
+
+@dataclass(frozen=True)
+class TaskSetup:
+    """What every episode of one building shares.
+
+    Attributes:
+        robot: the base.
+        view: the rear camera in the building.
+        free: the footprint check on the building's map.
+        lattice: the DP lattice.
+        params: the task settings.
+        protocol: the protocol: its rate is the control rate, its windows the forecasts' history and future.
+    """
+
+    robot: RobotModel
+    view: ViewModel
+    free: FreeSpace
+    lattice: Lattice
+    params: TaskParams
+    protocol: Protocol
+
+    @classmethod
+    def make(cls, rig: RigProfile, grid: OccupancyGrid, params: TaskParams, protocol: Protocol) -> "TaskSetup":
+        """The setup of a rig in a building under a protocol.
+
+        Raises:
+            ConvertError: the rig profile gives no base.
+        """
+        robot = RobotModel.from_rig(rig)
+        view = ViewModel(rig.rear.mounted, grid)
+        lattice = build_lattice(params.dp, robot, view, 1.0 / protocol.rate_hz)
+        return cls(robot, view, FreeSpace(grid, robot.footprint_radius_m), lattice, params, protocol)
+
+    @property
+    def frame_dt_s(self) -> float:
+        """The protocol's frame period: one control step, seconds."""
+        return 1.0 / self.protocol.rate_hz
+
+    @property
+    def lead_m(self) -> float:
+        """Distance from the person's root to the base's centre that puts them head to foot in the image."""
+        return self.lattice.fit_m + float(np.linalg.norm(self.view.mount_xy_m))
+
+
+@dataclass(frozen=True)
+class Episode:
+    """A run of consecutive windows of one sequence.
+
+    Attributes:
+        frames: (n,) the protocol-grid frames the robot acts at (each window's last history frame), consecutive.
+        windows: (n,) the windows' flat indices in the set's window index (rows of the prediction).
+    """
+
+    frames: NDArrayInt
+    windows: NDArrayInt
+
+
+@dataclass(frozen=True)
+class Drive:
+    """One controller on one episode.
+
+    Attributes:
+        poses: (n, 3) the robot's (x, y, yaw) in `map` at each frame, metres and radians.
+        commands: (n - 1, 2) the (v, w) driven between frames (after the safety layer), m/s and rad/s.
+        plans: (n - 1, T + 1, 3) the DP's planned lattice poses at each step (empty for the myopic controller).
+        figures: the view figures of each frame.
+    """
+
+    poses: NDArrayF64
+    commands: NDArrayF64
+    plans: NDArrayF64
+    figures: FrameFigures
+
+
+def episodes_of(index: WindowIndex, seq: int) -> list[Episode]:
+    """The episodes of a sequence of the index: its runs of consecutive window starts."""
+    starts = index.starts[seq]
+    flat = index.offsets[seq] + np.arange(starts.size)
+    breaks = np.flatnonzero(np.diff(starts) != 1) + 1
+    now = index.protocol.history - 1
+    return [
+        Episode(frames=s + now, windows=w)
+        for s, w in zip(np.split(starts, breaks), np.split(flat, breaks), strict=True)
+    ]
+
+
+def person_yaw(joints_map: NDArrayFloat, before_xy_m: NDArrayFloat, fallback_rad: float) -> NDArrayF64:
+    """The person's facing at each frame: the hips' normal where known, else the direction of motion.
+
+    Args:
+        joints_map: (T, 18, 3) the person's joints (NaN limbs allowed, e.g. path-only forecasts), `map`.
+        before_xy_m: (2,) the root just before the first frame (motion is measured from it).
+        fallback_rad: the facing before the first frame, held while the person stands and the hips are unknown.
+
+    Returns:
+        (T,) yaw in `map`, radians.
+    """
+    j = np.asarray(joints_map, dtype=np.float64)
+    hips = j[:, Joint.LEFT_HIP, :2] - j[:, Joint.RIGHT_HIP, :2]
+    facing = np.stack([hips[:, 1], -hips[:, 0]], axis=-1)
+    hips_ok = np.isfinite(facing).all(-1) & (np.linalg.norm(np.nan_to_num(facing), axis=-1) > 1e-3)
+    roots = np.concatenate([np.asarray(before_xy_m, dtype=np.float64)[None], j[:, ROOT, :2]])
+    step = np.diff(roots, axis=0)
+    moving = np.linalg.norm(step, axis=-1) > 0.02  # 2 cm per frame: 0.1 m/s at 5 Hz
+    out, last = np.empty(j.shape[0]), fallback_rad
+    for t in range(j.shape[0]):
+        if hips_ok[t]:
+            last = math.atan2(facing[t, 1], facing[t, 0])
+        elif moving[t]:
+            last = math.atan2(step[t, 1], step[t, 0])
+        out[t] = last
+    return out
+
+
+def start_pose(setup: TaskSetup, person_xy_m: NDArrayFloat, person_yaw_rad: float) -> NDArrayF64:
+    """The robot's first pose: `lead_m` ahead of the person, rear camera on them, on a clear spot.
+
+    Tried in order: straight ahead, then turned ever further to either side, then ever closer or farther.
+
+    Raises:
+        ProtocolError: no clear spot within 3 m of the person (they stand in a wall on this map).
+    """
+    p = np.asarray(person_xy_m, dtype=np.float64)
+    leads = setup.lead_m * np.array([1.0, 0.8, 1.25, 0.6, 1.5])
+    turns = np.concatenate([[0.0], np.repeat(np.arange(1, 13) * (math.pi / 12), 2) * np.tile([1, -1], 12)])
+    for lead in leads:
+        yaw = person_yaw_rad + turns
+        xy = p + lead * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+        ok = np.flatnonzero(setup.free.clear(xy))
+        if ok.size:
+            x, y = xy[ok[0]]
+            facing = math.atan2(p[1] - y, p[0] - x) - setup.view.axis_yaw_rad
+            return np.array([x, y, float(wrap_angle(facing))])
+    msg = f"no clear place for the robot near the person at ({p[0]:.2f}, {p[1]:.2f}) m on the sequence's map"
+    raise ProtocolError(msg)
+
+
+StepLaw = Callable[[int, NDArrayF64], tuple[float, float, NDArrayF64 | None]]
+
+
+def _stage_future(
+    setup: TaskSetup, future: NDArrayFloat, before_xy: NDArrayF64, yaw0: float
+) -> tuple[NDArrayF64, NDArrayF64]:
+    """The person's (T, 2) roots and (T,) facings at the DP's stages, from a (F, 18, 3) future."""
+    f = setup.lattice.params.stage_frames
+    yaw = person_yaw(future, before_xy, yaw0)
+    rows = np.arange(f - 1, future.shape[0], f)
+    return np.asarray(future[rows, ROOT, :2], dtype=np.float64), yaw[rows]
+
+
+def drive_episode(
+    setup: TaskSetup,
+    controller: Controller,
+    track: ResampledTrack,
+    episode: Episode,
+    forecasts: NDArrayFloat | None = None,
+) -> Drive:
+    """Drive one controller through an episode and score its view.
+
+    Args:
+        setup: the robot, camera and map.
+        controller: which controller drives.
+        track: the sequence's track on the protocol grid (the person replayed, the truth of the future).
+        episode: the frames to act at.
+        forecasts: (W, F, 18, 3) the prediction file's forecasts in window order; needed by DP_FORECAST.
+    """
+    joints = track.joints_map
+    root = joints[:, ROOT, :2].astype(np.float64)
+    frames = episode.frames
+    t0 = int(frames[0])
+    yaw0 = float(person_yaw(joints[t0 : t0 + 1], root[t0 - 1], 0.0)[0])
+    pose = start_pose(setup, root[t0], yaw0)
+    law = _law(setup, controller, track, episode, forecasts, yaw0)
+    n = frames.size
+    poses, commands, plans = np.empty((n, 3)), np.zeros((max(n - 1, 0), 2)), []
+    for i in range(n):
+        poses[i] = pose
+        if i == n - 1:
+            break
+        v, w, plan = law(i, pose)
+        pose, v_driven = safe_step(pose, v, w, setup.frame_dt_s, setup.free)
+        commands[i] = (v_driven, w)
+        if plan is not None:
+            plans.append(plan)
+    figures = view_figures(poses, joints[frames], setup.view, setup.params.body)
+    plan_shape = (0, setup.protocol.future // setup.lattice.params.stage_frames + 1, 3)
+    return Drive(
+        poses=poses, commands=commands, plans=np.stack(plans) if plans else np.zeros(plan_shape), figures=figures
+    )
+
+
+def _law(
+    setup: TaskSetup,
+    controller: Controller,
+    track: ResampledTrack,
+    episode: Episode,
+    forecasts: NDArrayFloat | None,
+    yaw0: float,
+) -> StepLaw:
+    """The step law of a controller: (step, pose) -> (v, w, the planned poses or None)."""
+    joints = track.joints_map
+    root = joints[:, ROOT, :2].astype(np.float64)
+    frames = episode.frames
+    if controller is Controller.MYOPIC:
+        flt = PersonFilter(setup.frame_dt_s, setup.params.myopic)
+        first = int(frames[0])
+        for t in range(first - setup.protocol.history + 1, first):  # the first window's history, as forecasters see it
+            flt.update(root[t])
+        law = MyopicController(setup.robot, setup.lead_m, flt, yaw0, setup.view.axis_yaw_rad)
+
+        def myopic(i: int, pose: NDArrayF64) -> tuple[float, float, NDArrayF64 | None]:
+            v, w = law.command(pose, root[frames[i]])
+            return v, w, None
+
+        return myopic
+    if controller is Controller.DP_FORECAST and forecasts is None:
+        msg = "the DP + forecast controller needs the prediction's forecasts"
+        raise ValueError(msg)
+
+    def dp(i: int, pose: NDArrayF64) -> tuple[float, float, NDArrayF64 | None]:
+        t = int(frames[i])
+        if controller is Controller.DP_FORECAST:
+            ahead = np.asarray(forecasts[episode.windows[i]])  # type: ignore[index]
+        else:
+            ahead = joints[t + 1 : t + 1 + setup.protocol.future]
+        now_yaw = float(person_yaw(joints[t : t + 1], root[t - 1], yaw0)[0])
+        xy, yaw = _stage_future(setup, ahead, root[t], now_yaw)
+        plan = plan_dp(setup.lattice, setup.free, setup.robot, pose, xy, yaw)
+        return plan.v_mps, plan.w_rad_s, plan.poses
+
+    return dp
+
+
+def _checked_prediction(
+    prediction: Path | Prediction, dataset: DatasetReader, split: str, set_name: str, index: WindowIndex
+) -> Prediction:
+    """The prediction, validated against the set's stride-1 windows and made for this dataset."""
+    ids = index.window_ids()
+    if isinstance(prediction, Prediction):
+        where, pred = "prediction", prediction
+        if not np.array_equal(pred.window_ids, ids):
+            msg = f"prediction: not the {ids.size} windows of {split}/{set_name} in order; read it with read_prediction"
+            raise SubmissionError(msg)
+    else:
+        where = str(prediction)
+        pred = read_prediction(prediction, protocol=index.protocol, expected_ids=ids, split=split, set_name=set_name)
+    made_for = (pred.metadata.get("dataset") or {}).get("name")
+    if made_for != dataset.name:
+        msg = f"{where}: made for dataset '{made_for}', scoring dataset '{dataset.name}'; predict again on it"
+        raise SubmissionError(msg)
+    return pred
+
+
+def score_followahead(
+    prediction: Path | Prediction,
+    dataset: DatasetReader,
+    split: str,
+    set_name: str,
+    protocol: Protocol,
+    *,
+    rig: RigProfile | None = None,
+    params: TaskParams | None = None,
+) -> FollowAheadRecord:
+    """The follow-ahead task score of a prediction file: Table III's figures for the three controllers.
+
+    Reads only; deterministic (the same inputs give the same record).
+
+    Args:
+        prediction: a prediction file (validated here, as `realim score` does), or one read_prediction returned
+            for the same set.
+        dataset: the dataset the file forecasts.
+        split: the split name (or split file).
+        set_name: the scored set ("test").
+        protocol: the protocol the file was made for; its stride must be 1 (the robot acts every frame).
+        rig: the robot (base and rear camera); the default profile, jiang2024, if None.
+        params: the task settings; the defaults if None.
+
+    Returns:
+        The JSON-ready record (schemas/followahead.schema.json).
+
+    Raises:
+        ProtocolError: the protocol's stride is not 1, the set has no windows, or a sequence has no skeleton.
+        SubmissionError: the file fails validation, or was made for another dataset.
+        ConvertError: the rig profile gives no base.
+    """
+    if protocol.stride != 1:
+        msg = f"protocol '{protocol.name}' has stride {protocol.stride}; follow-ahead acts every frame (stride 1)"
+        raise ProtocolError(msg)
+    params = params or TaskParams()
+    rig = rig or load_rig()
+    RobotModel.from_rig(rig)  # a rig without a base fails before any reading
+    index = split_index(dataset, split, set_name, protocol)
+    if len(index) == 0:
+        msg = f"split '{split}' set '{set_name}' has no windows under protocol '{protocol.name}'"
+        raise ProtocolError(msg)
+    pred = _checked_prediction(prediction, dataset, split, set_name, index)
+    overall: dict[Controller, list[FrameFigures]] = {c: [] for c in Controller}
+    per_sequence: dict[str, SequenceFigures] = {}
+    settings: dict[str, object] = {}
+    for s, seq_id in enumerate(index.sequence_ids):
+        reader = dataset.sequence(seq_id)
+        if len(reader.meta.joints_present) < NUM_JOINTS:
+            msg = (
+                f"sequence {seq_id} is path-only (joints {list(reader.meta.joints_present)}); the view needs a skeleton"
+            )
+            raise ProtocolError(msg)
+        setup = TaskSetup.make(rig, reader.grid, params, protocol)
+        settings = settings or _settings(setup, rig)
+        episodes = episodes_of(index, s)
+        track = index.tracks[s]
+        figs = {c: [drive_episode(setup, c, track, ep, pred.joints).figures for ep in episodes] for c in Controller}
+        for c in Controller:
+            overall[c] += figs[c]
+        per_sequence[seq_id] = {
+            "frames": int(sum(ep.frames.size for ep in episodes)),
+            "episodes": len(episodes),
+            "myopic": summarise(figs[Controller.MYOPIC]),
+            "dp_forecast": summarise(figs[Controller.DP_FORECAST]),
+            "dp_truth": summarise(figs[Controller.DP_TRUTH]),
+        }
+    summary: dict[str, ControllerFigures] = {c.value: summarise(overall[c]) for c in Controller}
+    return {
+        "task": "realim-followahead",
+        "protocol": protocol.name,
+        "protocol_sha256": protocol.sha256,
+        "split": split,
+        "set": set_name,
+        "dataset": {"name": dataset.name, "version": str(dataset.manifest.get("version", ""))},
+        "method": str(pred.metadata.get("method", "")),
+        "oracle": bool(pred.metadata.get("oracle", False)),
+        "rig": rig.name,
+        "frames": sum(f["frames"] for f in per_sequence.values()),
+        "episodes": sum(f["episodes"] for f in per_sequence.values()),
+        "overall": {key: summary[key] for key in CONTROLLERS},
+        "per_sequence": per_sequence,
+        "settings": settings,
+        "scorer": {"name": "realim", "version": __version__},
+    }
+
+
+def _settings(setup: TaskSetup, rig: RigProfile) -> dict[str, object]:
+    """The settings a record states: the task's parameters and what the lattice derived from the rig."""
+    lat = setup.lattice
+    return {
+        **dataclasses.asdict(setup.params),
+        "lattice": {
+            "states": [lat.offsets_m.shape[0], lat.offsets_m.shape[1], lat.yaw_rad.size],
+            "stages": setup.protocol.future // lat.params.stage_frames,
+            "stage_s": round(lat.dt_stage_s, 6),
+            "max_cells_per_stage": lat.n_max,
+            "max_yaw_bins_per_stage": lat.dk_max,
+        },
+        "camera": {
+            "half_fov_deg": round(math.degrees(lat.half_fov_rad), 2),
+            "head_to_foot_m": round(lat.fit_m, 3),
+        },
+        "robot": dataclasses.asdict(setup.robot),
+        "rig": rig.name,
+    }
