@@ -3,6 +3,7 @@
 from collections.abc import Sequence
 
 from realim.format.camera import MountedCamera, PinholeCamera
+from realim.format.keyframes import Camera
 from realim.raw.rtabmap.codecs import Calibration
 from realim.typing import NDArrayF64
 
@@ -30,14 +31,14 @@ def mounted_from_calibration(cal: Calibration) -> MountedCamera | None:
 def recorded_cameras(
     front: MountedCamera | None, rear_models: Sequence[PinholeCamera], T_base_rear: NDArrayF64
 ) -> dict[str, MountedCamera]:
-    """The cameras by role, where known.
+    """The cameras by role (`Camera` values, as `SequenceMeta.cameras` keys them), where known.
 
     Args:
         front: the front camera from rtabmap's calibration, or None.
         rear_models: the rear camera models seen on camera_info (the last is recorded), possibly none.
         T_base_rear: (4, 4) the rear optical frame -> `base_link` from /tf_static, metres.
     """
-    cameras = {"front": front} if front is not None else {}
+    cameras = {Camera.FRONT.value: front} if front is not None else {}
     if rear_models:
-        cameras["rear"] = MountedCamera(camera=rear_models[-1], T_base_optical=T_base_rear)
+        cameras[Camera.REAR.value] = MountedCamera(camera=rear_models[-1], T_base_optical=T_base_rear)
     return cameras

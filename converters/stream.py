@@ -138,6 +138,10 @@ class _DepthSampler:
             self.in_flight.popleft().result()
         return future
 
+    def close(self) -> None:
+        """Wait for the frames in flight (after an error: drop those not started)."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
     def _windows(
         self, depth: Message, uv: NDArrayFloat, valid: NDArrayBool, radius_px: int, shape: tuple[int, int]
     ) -> NDArrayF32:
@@ -233,7 +237,7 @@ def stream_recording(
         windows = tuple(futures[i].result() if i in futures else None for i in range(len(frames)))
     finally:
         bar.close()
-        sampler.pool.shutdown(wait=True, cancel_futures=True)
+        sampler.close()
     return StreamResult(
         stamps={k: log.frozen() for k, log in logs.items()},
         frames=tuple(frames),
