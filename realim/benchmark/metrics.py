@@ -23,6 +23,7 @@ from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDA
 
 __all__ = [
     "BLOCK_WINDOW_LENGTHS",
+    "MIN_BLOCKS",
     "MIN_CLUSTER_SEQUENCES",
     "IntervalMethod",
     "Resampling",
@@ -48,6 +49,9 @@ MIN_CLUSTER_SEQUENCES: Final = 20
 # falls short by about (mean correlation lag) / (block length): 2 window lengths covered 92.6 %, 4 covered
 # 94.2 % of a synthetic truth whose correlation reaches 25 windows (docs/protocol.md, Intervals).
 BLOCK_WINDOW_LENGTHS: Final = 4
+# Fewer blocks than this per round and blocks shrink, a window length at a time, down to one window length: a
+# short test set cut into a handful of long blocks has no spread left to measure.
+MIN_BLOCKS: Final = 20
 _MAX_CHUNK: Final = 2_000_000  # rounds x candidates per chunk of the count matrix (8 MB in float32)
 _FEW_DRAWS: Final = 256  # up to this many blocks per round are added up one by one
 
@@ -228,9 +232,10 @@ def resampling(
         method: None picks `sequences` for at least MIN_CLUSTER_SEQUENCES sequences, else `blocks`.
 
     Returns:
-        The design. Blocks span BLOCK_WINDOW_LENGTHS window lengths of frames: in windows, that span divided by
-        the median step between the sequence's window starts (120 windows at stride 1; 1 where windows are
-        further apart than a block, as on hidden-phase sets), at most the sequence's window count.
+        The design. Blocks span BLOCK_WINDOW_LENGTHS window lengths of frames, or fewer (down to one) where
+        that leaves fewer than MIN_BLOCKS blocks: in windows, the span divided by the median step between the
+        sequence's window starts (120 windows at stride 1; 1 where windows are further apart than a block, as
+        on hidden-phase sets), at most the sequence's window count.
     """
     seq = np.asarray(seq_of_window, dtype=np.int64)
     start = np.asarray(start_frame, dtype=np.int64)
@@ -243,13 +248,19 @@ def resampling(
         return Resampling(method, seq, (1,) * n_seq, None)
     if method is IntervalMethod.SEQUENCES:
         return Resampling(method, seq, tuple(max(1, n) for n in sizes), None)
-    block_frames = BLOCK_WINDOW_LENGTHS * window_frames
-    lengths = []
-    for s, n in enumerate(sizes):
-        steps = np.diff(start[seq == s])
-        step = float(np.median(steps)) if steps.size else float(block_frames)
-        lengths.append(int(min(max(n, 1), max(1, round(block_frames / max(step, 1.0))))))
-    return Resampling(method, seq, tuple(lengths), block_frames)
+    steps = []
+    for s in range(len(sizes)):
+        gaps = np.diff(start[seq == s])
+        steps.append(max(1.0, float(np.median(gaps))) if gaps.size else math.inf)
+    for spans in range(BLOCK_WINDOW_LENGTHS, 0, -1):  # shorter blocks only where too few would fit
+        block_frames = spans * window_frames
+        lengths = tuple(
+            int(min(max(n, 1), max(1, round(block_frames / step)))) for n, step in zip(sizes, steps, strict=True)
+        )
+        design = Resampling(method, seq, lengths, block_frames)
+        if design.units >= MIN_BLOCKS:
+            break
+    return design
 
 
 def _candidates(per_window: NDArrayFloat, design: Resampling) -> tuple[NDArrayF64, NDArrayInt, NDArrayInt]:
@@ -346,8 +357,11 @@ def percentile_interval(means: NDArrayFloat, level: float = 0.95, *, units: int 
         units: independent units drawn per round (`Resampling.units`); None for the plain percentile interval.
 
     Returns:
-        (H, 2) lower and upper bounds; NaN for a column without a resampled mean.
+        (H, 2) lower and upper bounds; NaN for a column without a resampled mean, and everywhere for fewer
+        than 2 units.
     """
+    if units is not None and units < 2:  # one block: its resamples never vary, and that is not certainty
+        return np.full((means.shape[1], 2), np.nan)
     tail = _tail(1.0 - level, units)
     quantile = np.nanquantile if np.isnan(means).any() else np.quantile
     with np.errstate(invalid="ignore"):
@@ -381,7 +395,8 @@ def bootstrap_p_value(estimate: NDArrayFloat, means: NDArrayFloat, *, units: int
             p = 2.0 * special.ndtr(-t)
         else:
             p = 2.0 * special.stdtr(units - 1, -t * math.sqrt((units - 1) / units))
-    return np.where(np.isfinite(estimate) & np.isfinite(spread), p, np.nan)
+    few = units is not None and units < 2
+    return np.where(np.isfinite(estimate) & np.isfinite(spread) & (not few), p, np.nan)
 
 
 def holm(p_values: NDArrayFloat) -> NDArrayF64:

@@ -1,7 +1,20 @@
 import numpy as np
 import pytest
 
-from realim.benchmark.metrics import bootstrap_ci, collides, horizon_errors, path_errors, pose_errors
+from realim.benchmark.metrics import (
+    IntervalMethod,
+    Resampling,
+    bootstrap_ci,
+    bootstrap_means,
+    bootstrap_p_value,
+    collides,
+    holm,
+    horizon_errors,
+    path_errors,
+    percentile_interval,
+    pose_errors,
+    resampling,
+)
 from realim.benchmark.protocol import Horizon
 from realim.format.maps import FREE, OCCUPIED, OccupancyGrid
 from realim.typing import NDArrayF64, NDArrayFloat
@@ -75,3 +88,111 @@ def test_bootstrap_interval_brackets_the_mean_and_shrinks_with_data() -> None:
     assert ci_large[0, 1] - ci_large[0, 0] < 0.2 * (ci_small[0, 1] - ci_small[0, 0])
     assert ci_large[0, 1] - ci_large[0, 0] == pytest.approx(2 * 1.96 / 100, rel=0.2)
     assert np.array_equal(bootstrap_ci(small, rounds=200, seed=7), bootstrap_ci(small, rounds=200, seed=7))
+
+
+def overlapping_errors(rng: np.random.Generator, sequences: int, windows: int, reach: int = 15) -> NDArrayF64:
+    """(S * windows, 1) per-window errors of stride-1 windows: each the mean of `reach` frames of white noise, so
+    neighbouring windows share reach - 1 frames, as windows share frames of their future."""
+    out = []
+    for _ in range(sequences):
+        frames = np.concatenate([[0.0], np.cumsum(rng.normal(size=windows + reach - 1))])
+        out.append((frames[reach:] - frames[:-reach]) / reach)
+    return np.concatenate(out)[:, None]
+
+
+def test_block_sums_wrap_around_each_sequence_and_match_a_plain_loop() -> None:
+    """Each round's mean is a mean over whole circular blocks: recomputed from the drawn starts by hand."""
+    seq = np.repeat([0, 1], [7, 5])
+    design = Resampling(IntervalMethod.BLOCKS, seq, (3, 2), 6)
+    assert design.units == 3 + 3  # ceil(7 / 3) + ceil(5 / 2)
+    values = np.arange(12, dtype=np.float64)[:, None] ** 2
+    means = bootstrap_means(values, design, rounds=4, seed=5)
+    rng = np.random.default_rng(5)
+    starts = rng.integers(np.array([0, 0, 0, 7, 7, 7]), np.array([7, 7, 7, 12, 12, 12]), size=(4, 6))
+    for r in range(4):
+        rows = []
+        for j, u in enumerate(starts[r]):
+            first, n, length = (0, 7, 3) if j < 3 else (7, 5, 2)
+            rows += [first + (u - first + k) % n for k in range(length)]
+        assert means[r, 0] == pytest.approx(values[rows, 0].mean())
+
+
+def test_design_blocks_span_four_window_lengths_of_frames() -> None:
+    seq = np.repeat([0, 1, 2], [1500, 1500, 50])
+    dense = np.concatenate([np.arange(1500), np.arange(1500), np.arange(50)])
+    design = resampling(seq, dense, window_frames=30)
+    assert design.method is IntervalMethod.BLOCKS and design.block_frames == 120
+    assert design.block_windows == (120, 120, 50) and design.units == 13 + 13 + 1  # a short sequence: one block
+    sparse = resampling(seq, dense * 200, window_frames=30)  # windows 200 frames apart overlap nothing
+    assert sparse.block_windows == (1, 1, 1) and sparse.units == 3050
+    short = resampling(np.repeat([0, 1], 121), np.tile(np.arange(121), 2), window_frames=30)
+    assert short.block_frames == 30 and short.block_windows == (30, 30) and short.units == 10  # never below 30
+    tiny = resampling(np.zeros(40, dtype=np.int64), np.arange(40), window_frames=30)
+    assert tiny.block_windows == (30,) and tiny.units == 2
+    assert np.isnan(percentile_interval(np.ones((10, 1)), units=1)).all()  # one block: no interval at all
+    many = resampling(np.repeat(np.arange(25), 10), np.tile(np.arange(10), 25), window_frames=30)
+    assert many.method is IntervalMethod.SEQUENCES and many.units == 25
+
+
+def test_sequence_resampling_draws_whole_sequences() -> None:
+    """With one window value per sequence kind, every resampled mean is a mix of whole sequences' sums."""
+    seq = np.repeat(np.arange(3), [2, 3, 5])
+    values = np.repeat([1.0, 10.0, 100.0], [2, 3, 5])[:, None]
+    design = resampling(seq, np.zeros(10, dtype=np.int64), window_frames=30, method=IntervalMethod.SEQUENCES)
+    means = bootstrap_means(values, design, rounds=300, seed=0)[:, 0]
+    mixes = {(a, b, c) for a in range(4) for b in range(4) for c in range(4) if a + b + c == 3}
+    allowed = {round((2 * a + 30 * b + 500 * c) / (2 * a + 3 * b + 5 * c), 9) for a, b, c in mixes}
+    assert {round(float(m), 9) for m in means} <= allowed and len(set(means.round(9))) > 3
+
+
+def test_block_intervals_are_wider_than_per_window_ones_on_overlapping_windows() -> None:
+    errors = overlapping_errors(np.random.default_rng(1), 2, 1200)
+    seq = np.repeat([0, 1], 1200)
+    start = np.tile(np.arange(1200), 2)
+    block = percentile_interval(
+        bootstrap_means(errors, resampling(seq, start, window_frames=30), rounds=1000), units=20
+    )
+    window = bootstrap_ci(errors)
+    assert block[0, 0] < errors.mean() < block[0, 1]
+    assert np.diff(block[0]) > 2.5 * np.diff(window[0])  # sqrt(15) ~ 3.9 for the mean of 15 shared frames
+
+
+def test_block_intervals_cover_the_truth_at_their_nominal_rate() -> None:
+    """300 seeds of 2 sequences x 1200 overlapping windows with true mean 0: the block interval covers it about
+    95 % of the time (binomial sd 1.3 %); the per-window one, on the first 40 seeds, far less often."""
+    seq = np.repeat([0, 1], 1200)
+    design = resampling(seq, np.tile(np.arange(1200), 2), window_frames=30)
+    windows = Resampling(IntervalMethod.WINDOWS, np.zeros(2400, dtype=np.int64), (1,), None)
+    block_hits = window_hits = 0
+    for seed in range(300):
+        errors = overlapping_errors(np.random.default_rng(seed), 2, 1200)
+        lo, hi = percentile_interval(bootstrap_means(errors, design, rounds=400, seed=seed), units=design.units)[0]
+        block_hits += lo <= 0.0 <= hi
+        if seed < 40:
+            lo, hi = percentile_interval(bootstrap_means(errors, windows, rounds=200, seed=seed), units=2400)[0]
+            window_hits += lo <= 0.0 <= hi
+    assert 0.915 <= block_hits / 300 <= 0.985, block_hits
+    assert window_hits / 40 < 0.6, window_hits
+
+
+def test_expanded_interval_widens_for_few_units_and_p_is_its_dual() -> None:
+    rng = np.random.default_rng(2)
+    means = rng.normal(0.3, 0.1, (20000, 1))
+    plain, few = percentile_interval(means), percentile_interval(means, units=5)
+    assert plain[0] == pytest.approx([0.3 - 0.196, 0.3 + 0.196], abs=0.005)
+    # t_4 at 97.5 % is 2.776, times sqrt(5 / 4)
+    assert few[0, 1] - 0.3 == pytest.approx(2.776 * np.sqrt(5 / 4) * 0.1, rel=0.02)
+    for units in (None, 5, 40):
+        lo, hi = percentile_interval(means, units=units)[0]
+        p = bootstrap_p_value(np.array([0.3]), means, units=units)[0]
+        shifted = bootstrap_p_value(np.array([0.3 - lo]), means - lo, units=units)[0]  # zero on the low bound
+        assert (p < 0.05) == (lo > 0.0) and hi > 0.3
+        assert shifted == pytest.approx(0.05, abs=0.005)
+    assert bootstrap_p_value(np.zeros(1), np.zeros((10, 1)))[0] == 1.0
+    assert bootstrap_p_value(np.full(1, 0.1), np.full((10, 1), 0.1))[0] == 0.0
+
+
+def test_holm_matches_a_hand_computation() -> None:
+    p = np.array([0.01, 0.04, 0.03, np.nan, 0.005])
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 -> 0.02, 0.03, 0.06, 0.04 -> running max 0.02, 0.03, 0.06, 0.06
+    assert np.allclose(holm(p), [0.03, 0.06, 0.06, np.nan, 0.02], equal_nan=True)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from known_errors import prediction, shifted_joints, walk_truth
 
 from realim.benchmark.prediction import Prediction
 from realim.benchmark.protocol import Protocol, load_protocol
@@ -170,5 +171,49 @@ def test_every_record_shape_conforms_to_the_score_schema(truth: Truth) -> None:
     building = next(iter(broken["per_building"]))
     broken["per_building"][building]["extra"] = 1
     del broken["scorer"]
+    broken["intervals"]["method"] = "jackknife"
+    broken["ci95_windows"]["path_mm"]["1.0s"] = [1.0]
     fields = {field for field, _ in schema_errors(broken, "score")}
-    assert fields == {"(top level)", "path_mm.3.0s", f"per_building.{building}"}
+    assert fields == {"(top level)", "path_mm.3.0s", f"per_building.{building}", "intervals.method",
+                      "ci95_windows.path_mm.1.0s"}  # fmt: skip
+
+
+def test_intervals_resample_blocks_within_the_few_test_sequences(truth: Truth, sim_dataset: Path) -> None:
+    """On Sim-IM's overlapping windows the block interval is wider than the per-window one, at every horizon."""
+    pred = predict_baseline("cv", open_dataset(sim_dataset), "default", "test", V1)
+    result = score_prediction(pred, truth, V1, bootstrap_rounds=400)
+    info = result["intervals"]
+    assert info["method"] == "blocks" and info["blocks"] < 20  # 30 s sequences: too short for 4 window lengths
+    assert info["block_frames"] == V1.window and info["block_windows"] == V1.window
+    assert info["sequences"] == len(truth.index.sequence_ids) and "not of other recordings" in info["note"]
+    for label in result["path_mm"]:
+        block, window = result["ci95"]["path_mm"][label], result["ci95_windows"]["path_mm"][label]
+        assert block is not None and window is not None
+        assert block[0] < error_mm(result["path_mm"], label) < block[1]
+        assert block[1] - block[0] > window[1] - window[0]
+    assert "95% intervals by blocks" in format_table(result)
+
+
+def test_an_exact_shift_scores_exactly_with_an_interval_of_zero_width() -> None:
+    walk = walk_truth(V1, windows=200)
+    joints = shifted_joints(walk, V1, 0.25, 0.0, seed=0)
+    result = score_prediction(prediction(walk, joints, "shift", V1), walk, V1, bootstrap_rounds=100)
+    for label in result["path_mm"]:
+        assert result["path_mm"][label] == pytest.approx(250.0, abs=1e-3)
+        assert result["ci95"]["path_mm"][label] == pytest.approx([250.0, 250.0], abs=1e-3)
+    assert result["pose_mm"] is not None and all(v == pytest.approx(0.0, abs=1e-3) for v in result["pose_mm"].values())
+
+
+def test_score_intervals_of_a_shift_plus_noise_cover_the_shift() -> None:
+    """Shift 300 mm plus frame noise (sd 50 mm, AR(1) 0.8): the true mean error at every horizon is 300 mm.
+    Over 25 seeds the block interval (ci95) covers it nearly always, the per-window one (ci95_windows) rarely."""
+    walk = walk_truth(V1, windows=600)
+    block_hits = window_hits = 0
+    for seed in range(25):
+        joints = shifted_joints(walk, V1, 0.3, 0.05, seed)
+        result = score_prediction(prediction(walk, joints, "noisy", V1), walk, V1, bootstrap_rounds=300)
+        block, window = result["ci95"]["path_mm"]["mean3s"], result["ci95_windows"]["path_mm"]["mean3s"]
+        assert block is not None and window is not None
+        block_hits += block[0] <= 300.0 <= block[1]
+        window_hits += window[0] <= 300.0 <= window[1]
+    assert block_hits >= 21 and window_hits <= 16, (block_hits, window_hits)
