@@ -7,13 +7,14 @@ the admin API routes call the same functions.
 import datetime as dt
 from typing import Any
 
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
 from realim.leaderboard.auth import AuthError, create_token, revoke_token, team_tokens
 from realim.leaderboard.config import SiteError
 from realim.leaderboard.db import Database
 from realim.leaderboard.models import Event, Phase, Scope, State, Submission, Team, Worker, utcnow
 from realim.leaderboard.queue import cancel, queue_status, requeue_for_rescore
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 HOSTED_TEAM = "realim (hosted)"
 

@@ -8,6 +8,10 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
+
+from realim import __version__
 from realim.leaderboard.admin import overview, rescore_phase, set_hidden
 from realim.leaderboard.auth import Caller
 from realim.leaderboard.board import Subset, board_csv, board_rows, columns, primary_column
@@ -26,10 +30,6 @@ from realim.leaderboard.web import (
     submission_access,
     submission_json,
 )
-from sqlalchemy import select
-from starlette.concurrency import run_in_threadpool
-
-from realim import __version__
 
 router = APIRouter(prefix="/api/v1")
 Ctx = Annotated[Context, Depends(context)]
@@ -186,7 +186,7 @@ def my_submissions(ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
         subs = session.execute(
             select(Submission, Phase.name).join(Phase, Phase.id == Submission.phase_id)
             .where(Submission.team_id == caller.team_id).order_by(Submission.id.desc())
-        ).tuples().all()  # fmt: skip
+        ).all()  # fmt: skip
         results = {r.id: r for r in session.scalars(select(Result).where(
             Result.id.in_([s.result_id for s, _ in subs if s.result_id is not None])))}  # fmt: skip
         quotas = {p.name: quota(session, p, caller.team_id, now).as_json() for p in session.scalars(select(Phase))}

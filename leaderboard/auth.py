@@ -5,6 +5,7 @@ url-safe base64) is checked against HMAC-SHA256(site key, secret) with `hmac.com
 session is a signed cookie naming a token id and an expiry; it dies with its token.
 """
 
+import asyncio
 import datetime as dt
 import hashlib
 import hmac
@@ -15,9 +16,10 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Final
 
-from realim.leaderboard.models import Scope, Team, Token, utcnow
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+
+from realim.leaderboard.models import Scope, Team, Token, utcnow
 
 PREFIX: Final = "rlm"
 SESSION_DAYS: Final = 7
@@ -100,7 +102,7 @@ def revoke_token(session: Session, token_id: str) -> Token:
 def team_tokens(session: Session) -> list[tuple[Token, str]]:
     """Every token with its team's name (never a secret: only hashes are stored)."""
     rows = session.execute(select(Token, Team.name).join(Team, Team.id == Token.team_id).order_by(Token.created_at))
-    return [(t, name) for t, name in rows.tuples()]
+    return [(t, name) for t, name in rows]
 
 
 def session_cookie(key: bytes, token_id: str, now: dt.datetime | None = None) -> str:
@@ -133,10 +135,11 @@ def verify_cookie(session: Session, key: bytes, cookie: str) -> Caller:
 
 
 class SlowDown:
-    """Delays answers to a client that keeps sending bad tokens (guessing is slowed, honest typos are not).
+    """Delays the refusals of a client that keeps sending bad tokens: guessing is slowed, honest typos are not,
+    and a valid token from the same address is never delayed.
 
-    After `free` failures within `window_s`, each further attempt from that client waits `base_s * 2**n`
-    seconds (n = failures beyond `free`), at most `max_s`, before it is answered.
+    After `free` failures within `window_s`, each further refusal to that client waits `base_s * 2**n` seconds
+    (n = failures beyond `free`), at most `max_s`, before it is sent.
     """
 
     def __init__(self, *, free: int = 5, window_s: float = 600.0, base_s: float = 0.5, max_s: float = 8.0) -> None:
@@ -148,13 +151,19 @@ class SlowDown:
         """How long to hold this client's next token check."""
         with self._lock:
             recent = self._recent(client)
-            over = len(recent) - self.free
+            over = len(recent) - self.free - 1
             return 0.0 if over < 0 else min(self.max_s, self.base_s * 2.0**over)
 
     def failed(self, client: str) -> None:
         """Record a bad token from a client."""
         with self._lock:
             self._recent(client).append(time.monotonic())
+
+    async def penalise(self, client: str) -> None:
+        """Record a bad token and hold the refusal as long as this client has earned."""
+        self.failed(client)
+        if delay := self.delay_s(client):
+            await asyncio.sleep(delay)
 
     def _recent(self, client: str) -> deque[float]:
         q = self._failures.setdefault(client, deque())

@@ -13,11 +13,11 @@ from enum import StrEnum, unique
 from functools import cache
 from typing import Any
 
-from realim.leaderboard.models import Phase, Result, Submission, Team
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from realim.benchmark.protocol import load_protocol
+from realim.leaderboard.models import Phase, Result, Submission, Team
 
 
 @unique
@@ -129,7 +129,7 @@ def board_rows(
     )  # fmt: skip
     primary = primary_column(phase.protocol).key
     raw = []
-    for sid, team, method, kind, params, uses_map, external, created, summary in session.execute(query).tuples():
+    for sid, team, method, kind, params, uses_map, external, created, summary in session.execute(query):
         part = summary.get(subset.value)
         if part is None:
             continue

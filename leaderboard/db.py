@@ -16,10 +16,11 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from realim.leaderboard.config import SiteError
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session, sessionmaker
+
+from realim.leaderboard.config import SiteError
 
 BUSY_TIMEOUT_MS: Final = 30_000
 IMMEDIATE: Final = "realim_immediate"  # execution option: begin SQLite transactions with BEGIN IMMEDIATE

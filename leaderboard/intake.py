@@ -9,6 +9,10 @@ import datetime as dt
 from dataclasses import dataclass
 from http import HTTPStatus
 
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from realim.errors import SubmissionError
 from realim.leaderboard.db import Database
 from realim.leaderboard.limits import Quota, quota
 from realim.leaderboard.models import Kind, Phase, State, Submission, Team, utcnow
@@ -16,10 +20,6 @@ from realim.leaderboard.phaseset import PhaseSet
 from realim.leaderboard.queue import event
 from realim.leaderboard.scoring import validate_upload
 from realim.leaderboard.store import Incoming, Store
-from sqlalchemy import select
-from sqlalchemy.orm import Session
-
-from realim.errors import SubmissionError
 
 
 class Refused(Exception):  # noqa: N818 (an answer to the client, not a server fault)
@@ -122,7 +122,8 @@ def accept(
             session.execute(select(Team.id).where(Team.id == team_id).with_for_update())  # PostgreSQL: per-team lock
             if idempotency_key is not None and (first := _replay(session, team_id, phase, incoming, idempotency_key)):
                 return Accepted(first, quota(session, phase, team_id, now), replayed=True)
-            check_open(phase, now)
+            if not hosted:  # the site's own baselines may be added to a phase at any time
+                check_open(phase, now)
             _refuse_twin(session, team_id, phase, incoming)
             if not hosted:
                 check_quota(quota(session, phase, team_id, now))

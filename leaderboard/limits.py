@@ -9,9 +9,10 @@ import datetime as dt
 from dataclasses import dataclass
 from typing import Any
 
-from realim.leaderboard.models import Phase, State, Submission
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+
+from realim.leaderboard.models import Phase, State, Submission
 
 DAY = dt.timedelta(hours=24)
 

@@ -1,6 +1,5 @@
 """The HTML pages (Jinja2 templates rendered on the server, no JavaScript): boards, submissions, team, admin."""
 
-import asyncio
 from collections.abc import Callable
 from functools import cache
 from http import HTTPStatus
@@ -11,6 +10,10 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, Depends, Form, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
+from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
+
+from realim.benchmark.protocol import load_protocol
 from realim.leaderboard.admin import overview
 from realim.leaderboard.api import my_submissions, phase_json, submission
 from realim.leaderboard.auth import AuthError, Caller, session_cookie, verify_token
@@ -20,10 +23,6 @@ from realim.leaderboard.models import Kind, Phase, Result, Submission
 from realim.leaderboard.plots import Series, error_plot
 from realim.leaderboard.queue import queue_status
 from realim.leaderboard.web import SESSION_COOKIE, Context, context, may_see_subset, optional_caller
-from sqlalchemy import select
-from starlette.concurrency import run_in_threadpool
-
-from realim.benchmark.protocol import load_protocol
 
 router = APIRouter(include_in_schema=False)
 templates = Jinja2Templates(directory=Path(__file__).parent / "templates")
@@ -124,7 +123,7 @@ def _baseline_series(ctx: Context, phase_name: str, exclude: int) -> list[Series
             .where(Phase.name == phase_name, Submission.kind != Kind.PARTICIPANT.value, Submission.id != exclude,
                    Submission.hidden.is_(False))
             .order_by(Submission.id)
-        ).tuples().all()  # fmt: skip
+        ).all()  # fmt: skip
     return [Series(name=m, path_mm=rec["path_mm"], pose_mm=rec["pose_mm"]) for m, rec in rows]
 
 
@@ -204,8 +203,6 @@ async def login(request: Request, ctx: Ctx, token: Annotated[str, Form()],
                 next: Annotated[str, Form()] = "/team") -> Response:  # fmt: skip
     """Check a token once and keep a signed session cookie (never the token) in the browser."""
     client = request.client.host if request.client else "unknown"
-    if delay := ctx.slowdown.delay_s(client):
-        await asyncio.sleep(delay)
 
     def check() -> Caller:
         with ctx.db.session() as session:
@@ -214,7 +211,7 @@ async def login(request: Request, ctx: Ctx, token: Annotated[str, Form()],
     try:
         caller = await run_in_threadpool(check)
     except AuthError as err:
-        ctx.slowdown.failed(client)
+        await ctx.slowdown.penalise(client)
         return _render(request, ctx, "login.html", heading="Log in", next=next, message=str(err),
                        status=HTTPStatus.UNAUTHORIZED)  # fmt: skip
     target = next if next in ("/team", "/admin") else "/team"  # never an open redirect

@@ -9,15 +9,14 @@ a private half. Nothing else in the server decides either.
 from dataclasses import dataclass
 from pathlib import Path
 
-from realim.leaderboard.config import SiteConfig, SiteError
-from realim.leaderboard.models import Phase
-
 from realim.benchmark.hidden import Half, Halves, export_hidden_inputs, hidden_truth, regenerable_truth, split_halves
 from realim.benchmark.inputs import WindowDataset, export_inputs
 from realim.benchmark.protocol import Protocol, load_protocol
 from realim.benchmark.score import Truth, load_truth
 from realim.errors import RealimError
 from realim.format.dataset import DatasetReader, open_dataset
+from realim.leaderboard.config import SiteConfig, SiteError
+from realim.leaderboard.models import Phase
 from realim.typing import NDArrayStr
 
 __all__ = ["Half", "PhaseSet", "check_phases", "export_phase_inputs", "load_phase_set", "truth_warning"]

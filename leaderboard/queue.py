@@ -13,10 +13,11 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from realim.leaderboard.db import Database
-from realim.leaderboard.models import Event, Kind, Result, State, Submission, Worker, utcnow
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
+
+from realim.leaderboard.db import Database
+from realim.leaderboard.models import Event, Kind, Result, State, Submission, Worker, utcnow
 
 
 class LeaseLost(Exception):  # noqa: N818 (a condition the worker expects, not a fault)
@@ -237,7 +238,7 @@ def queue_status(session: Session, lease_s: float, now: dt.datetime | None = Non
     counts: dict[str, int] = dict(session.execute(
         select(Submission.state, func.count()).where(Submission.state.in_((State.QUEUED.value, State.RUNNING.value)))
         .group_by(Submission.state)
-    ).tuples().all())  # fmt: skip
+    ).all())  # fmt: skip
     oldest = session.scalar(select(func.min(Submission.updated_at)).where(Submission.state == State.QUEUED.value))
     alive = session.scalar(
         select(func.count()).select_from(Worker).where(Worker.seen_at > now - dt.timedelta(seconds=2 * lease_s))

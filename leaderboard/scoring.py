@@ -9,14 +9,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from realim.leaderboard.models import Phase, Result
-from realim.leaderboard.phaseset import PhaseSet, load_phase_set
-
 from realim import __version__
 from realim.benchmark.hidden import Half, score_halves
 from realim.benchmark.prediction import Prediction, read_prediction
 from realim.benchmark.score import ScoreRecord, score_prediction
 from realim.errors import SubmissionError
+from realim.leaderboard.models import Phase, Result
+from realim.leaderboard.phaseset import PhaseSet, load_phase_set
 
 SUMMARY_KEYS = ("path_mm", "pose_mm", "final_displacement_mm", "collision_rate", "windows")
 

@@ -11,6 +11,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from sqlalchemy import select
+
+from realim.benchmark.hidden import restrict_prediction
+from realim.benchmark.prediction import Prediction, write_prediction
 from realim.leaderboard.admin import hosted_team
 from realim.leaderboard.intake import Refused, accept
 from realim.leaderboard.models import Kind, Phase
@@ -18,10 +22,6 @@ from realim.leaderboard.phaseset import PhaseSet, export_phase_inputs, truth_war
 from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
-from sqlalchemy import select
-
-from realim.benchmark.hidden import restrict_prediction
-from realim.benchmark.prediction import Prediction, write_prediction
 from realim.models.baselines import predict_baseline
 
 Echo = Callable[[str], None]
@@ -46,11 +46,10 @@ def _reference(ps: PhaseSet) -> Prediction:
 
 
 def _forecast(method: str, ps: PhaseSet) -> Prediction:
+    """A method's forecast of every window of the phase's set (hidden phases take a subset of them)."""
     if method == "pathnet-gru":
-        pred = _reference(ps)
-    else:
-        pred = predict_baseline(method, ps.dataset, ps.split, ps.set_name, ps.protocol)
-    return restrict_prediction(pred, ps.window_ids)  # a hidden phase scores a subset of the set's windows
+        return _reference(ps)
+    return predict_baseline(method, ps.dataset, ps.split, ps.set_name, ps.protocol)
 
 
 def ensure_inputs(site: Site, phase: Phase, ps: PhaseSet) -> Path:
@@ -78,6 +77,7 @@ def seed_site(site: Site, *, reference: bool = True, echo: Echo = print) -> list
     elif reference:
         methods.append("pathnet-gru")
     done: list[Seeded] = []
+    forecasts: dict[tuple[str, str, str, str], Prediction] = {}  # phases on the same set share one forecast
     try:
         team = hosted_team(db)
         with db.session() as session:
@@ -92,7 +92,10 @@ def seed_site(site: Site, *, reference: bool = True, echo: Echo = print) -> list
                 kind = Kind.REFERENCE if method == "pathnet-gru" else Kind.BASELINE
                 with tempfile.TemporaryDirectory(dir=store.incoming) as tmp:
                     path = Path(tmp) / f"{method}.npz"
-                    write_prediction(path, _forecast(method, ps))
+                    key = (method, ps.split, ps.set_name, ps.protocol.sha256)
+                    if key not in forecasts:
+                        forecasts[key] = _forecast(method, ps)
+                    write_prediction(path, restrict_prediction(forecasts[key], ps.window_ids))
                     try:
                         with store.receive_file(path) as incoming:
                             got = accept(db, store, phase, ps, team.id, incoming, kind=kind)

@@ -5,7 +5,6 @@ never imports torch.
 """
 
 import contextlib
-import logging
 import socket
 import subprocess
 import sys
@@ -13,11 +12,14 @@ from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from http import HTTPStatus
 from pathlib import Path
+from typing import Any
 
 import uvicorn
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+
+from realim import __version__
 from realim.leaderboard.api import router as api_router
 from realim.leaderboard.config import SiteError
 from realim.leaderboard.intake import Refused
@@ -27,10 +29,7 @@ from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
 from realim.leaderboard.web import Context
 
-from realim import __version__
-
 Echo = Callable[[str], None]
-log = logging.getLogger("realim.leaderboard")
 
 
 def create_app(site: Site) -> FastAPI:
@@ -110,6 +109,29 @@ def stop_workers(procs: list[subprocess.Popen[bytes]], timeout_s: float = 10.0) 
             p.wait()
 
 
+def log_config(site: Site, *, console: bool = True) -> dict[str, Any]:
+    """uvicorn's logging: the server and access logs into SITE/logs/server.log (and the console).
+
+    Tokens never reach them: they travel in the Authorization header, which uvicorn does not log, and never in
+    a URL.
+    """
+    log_file = str(site.logs_dir / "server.log")
+    handlers: dict[str, Any] = {
+        "file": {"class": "logging.FileHandler", "formatter": "plain", "filename": log_file, "encoding": "utf-8"}
+    }
+    if console:
+        handlers["console"] = {"class": "logging.StreamHandler", "formatter": "plain", "stream": "ext://sys.stderr"}
+    names = list(handlers)
+    return {
+        "version": 1,
+        "disable_existing_loggers": False,
+        "formatters": {"plain": {"format": "%(asctime)s %(name)s %(levelname)s %(message)s"}},
+        "handlers": handlers,
+        "loggers": {name: {"handlers": names, "level": "INFO", "propagate": False}
+                    for name in ("uvicorn", "uvicorn.error", "uvicorn.access", "realim.leaderboard")},
+    }  # fmt: skip
+
+
 def bind(host: str, port: int) -> socket.socket:
     """A listening socket on host:port (port 0: a free one; read it back with getsockname)."""
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
@@ -134,7 +156,7 @@ def serve(site: Site, options: ServeOptions, echo: Echo = print) -> None:
     port = sock.getsockname()[1]
     procs = start_workers(site.root, options.workers, options.poll_s)
     try:
-        config = uvicorn.Config(create_app(site), log_level="info", access_log=True)
+        config = uvicorn.Config(create_app(site), log_config=log_config(site), access_log=True)
         server = uvicorn.Server(config)
         echo(f"serving {site.root} at http://{options.host}:{port}/ with {options.workers} worker(s); Ctrl-C stops")
         server.run(sockets=[sock])

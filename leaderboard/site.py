@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Final
 
 import yaml
-from realim.leaderboard.config import SiteConfig, SiteError, config_to_dict, load_site_config
-from realim.leaderboard.db import Database, require_current, upgrade
-from realim.leaderboard.models import Phase
 from sqlalchemy import select
 
 from realim.io import atomic_dir
+from realim.leaderboard.config import SiteConfig, SiteError, config_to_dict, load_site_config
+from realim.leaderboard.db import Database, require_current, upgrade
+from realim.leaderboard.models import Phase
 
 CONFIG_FILE: Final = "site.yaml"
 DB_FILE: Final = "realim.db"

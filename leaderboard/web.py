@@ -5,13 +5,15 @@ the whole set's figures (from which the private half could be worked out) are sh
 and to admins always; a team sees its own submissions' states and failure messages, nobody else's.
 """
 
-import asyncio
 import datetime as dt
 from dataclasses import dataclass, field
 from http import HTTPStatus
 from typing import Any
 
 from fastapi import Request
+from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
+
 from realim.leaderboard.auth import AuthError, Caller, SlowDown, verify_cookie, verify_token
 from realim.leaderboard.board import Subset
 from realim.leaderboard.db import Database
@@ -21,8 +23,6 @@ from realim.leaderboard.phaseset import PhaseSet
 from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
-from sqlalchemy import select
-from starlette.concurrency import run_in_threadpool
 
 SESSION_COOKIE = "realim_session"
 
@@ -87,8 +87,6 @@ async def optional_caller(request: Request) -> Caller | None:
     if token is None and cookie is None:
         return None
     client = request.client.host if request.client else "unknown"
-    if delay := ctx.slowdown.delay_s(client):
-        await asyncio.sleep(delay)
 
     def check() -> Caller:
         with ctx.db.session() as session:
@@ -99,7 +97,7 @@ async def optional_caller(request: Request) -> Caller | None:
     try:
         return await run_in_threadpool(check)
     except AuthError as err:
-        ctx.slowdown.failed(client)
+        await ctx.slowdown.penalise(client)
         raise Refused(HTTPStatus.UNAUTHORIZED, str(err)) from err
 
 

@@ -15,6 +15,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
 
+from sqlalchemy import delete
+
+from realim.errors import SubmissionError
 from realim.leaderboard.db import Database
 from realim.leaderboard.models import Phase, Worker
 from realim.leaderboard.queue import (
@@ -31,9 +34,6 @@ from realim.leaderboard.queue import (
 from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
-from sqlalchemy import delete
-
-from realim.errors import SubmissionError
 
 Echo = Callable[[str], None]
 

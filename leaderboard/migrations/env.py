@@ -1,8 +1,9 @@
 """Alembic's entry point for the site database: run with the connection realim.leaderboard.db hands it."""
 
 from alembic import context
-from realim.leaderboard.models import Base
 from sqlalchemy import Connection, create_engine
+
+from realim.leaderboard.models import Base
 
 config = context.config
 
