@@ -6,12 +6,14 @@ and `yaw_bins` headings; stages are `stage_frames` protocol frames apart, up to 
 turns by up to `dk_max` yaw bins, then drives up to `n_max` cells along the new heading, both the most the base's
 limits allow in a stage, so every lattice move is one the robot can drive. Its cost at each stage is
 
-    L = d / max(cos g, cos_floor) + fov_weight * max(0, cos(fov/2) - cos b) / (cos(fov/2) - cos fov)
-        + near_weight * max(0, d_fit - cell_m / 2 - d) + collision_cost * [footprint on a blocked cell]
+    L = d / max(cos g, cos_floor) + near_weight * max(0, d_fit - cell_m / 2 - d)
+        + fov_weight * max(min(1, (1 - cos b) / (1 - cos fov)), [person hidden])
+        + collision_cost * [footprint on a blocked cell]
 
 with d the optical centre's distance to the person's root, g the angle between the person's heading and the
 direction from them to the camera (the PPA term: 0 when the camera faces their front), b the person's bearing
-off the optical axis, fov the horizontal field of view, and d_fit the least distance at which a person of
+off the optical axis, fov the horizontal field of view, [person hidden] 1 where a wall stands between the cell and
+the person or they are beyond `sight_range_m`, and d_fit the least distance at which a person of
 `person_height_m` is imaged head to foot (less half a cell: the nearest lattice cell beyond a limit lies on
 average half a cell past it). Moves whose cells along the way are blocked are not allowed.
 
@@ -32,7 +34,7 @@ from realim.followahead.view import ViewModel
 from realim.geometry import wrap_angle
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt
 
-__all__ = ["DPParams", "Lattice", "Plan", "build_lattice", "plan_dp", "stage_costs"]
+__all__ = ["DPParams", "Lattice", "Plan", "build_lattice", "plan_dp", "sight_masks", "stage_costs"]
 
 _INF: Final = np.float32(np.inf)
 
@@ -47,10 +49,14 @@ class DPParams:
         yaw_bins: headings.
         stage_frames: protocol frames per stage (2 at 5 Hz: 0.4 s).
         cos_floor: least cosine of the PPA angle (a person seen from the side or back costs d / cos_floor).
-        fov_weight: cost of the person twice the half field of view off the optical axis (0 inside the view).
+        fov_weight: cost of losing the person: hidden by a wall, beyond the range, or a whole field of view off
+            the optical axis (0 on the axis, rising with 1 - cos of the bearing in between: a quarter of it at the
+            image's edge, so the planner keeps the person centred).
         near_weight_per_m: cost per metre closer than the head-to-foot distance.
         collision_cost: the collision cost weight (lambda_col) of a state whose footprint is blocked.
         person_height_m: the height that sets the head-to-foot distance.
+        sight_range_m: farther than this the person counts as lost (the rear D435's depth range), metres.
+        sight_stride: walls are checked from every this many lattice cells (each cell takes its block's answer).
     """
 
     cell_m: float = 0.2
@@ -62,6 +68,8 @@ class DPParams:
     near_weight_per_m: float = 20.0
     collision_cost: float = 1000.0
     person_height_m: float = 1.75
+    sight_range_m: float = 6.0
+    sight_stride: int = 2
 
 
 @dataclass(frozen=True)
@@ -156,8 +164,28 @@ def build_lattice(params: DPParams, robot: RobotModel, view: ViewModel, frame_dt
     )
 
 
+def sight_masks(lattice: Lattice, view: ViewModel, centre_xy_m: NDArrayFloat, person_xy_m: NDArrayFloat) -> NDArrayBool:
+    """(T, S, S) True where the person at each stage is within range and in sight of the lattice cell (no wall
+    between, floor plane), checked from every `sight_stride`-th cell."""
+    p, side = lattice.params, lattice.side
+    sub = lattice.offsets_m[:: p.sight_stride, :: p.sight_stride] + np.asarray(centre_xy_m, dtype=np.float64)
+    pts = sub.reshape(-1, 2)
+    person = np.asarray(person_xy_m, dtype=np.float64)
+    out = np.zeros((person.shape[0], pts.shape[0]), dtype=bool)
+    for t in range(person.shape[0]):
+        near = np.flatnonzero(np.linalg.norm(pts - person[t], axis=-1) <= p.sight_range_m)
+        out[t, near] = view.clear_between(pts[near], np.broadcast_to(person[t], (near.size, 2)))
+    blocks = out.reshape(person.shape[0], *sub.shape[:2])
+    full = np.repeat(np.repeat(blocks, p.sight_stride, axis=1), p.sight_stride, axis=2)
+    return full[:, :side, :side]
+
+
 def stage_costs(
-    lattice: Lattice, centre_xy_m: NDArrayFloat, person_xy_m: NDArrayFloat, person_yaw_rad: NDArrayFloat
+    lattice: Lattice,
+    centre_xy_m: NDArrayFloat,
+    person_xy_m: NDArrayFloat,
+    person_yaw_rad: NDArrayFloat,
+    sight: NDArrayBool,
 ) -> NDArrayF32:
     """The view cost of every lattice state at every stage (collisions not included).
 
@@ -166,6 +194,7 @@ def stage_costs(
         centre_xy_m: (2,) the robot's position, the lattice's centre, in `map`.
         person_xy_m: (T, 2) the person's root at each stage, `map`, metres.
         person_yaw_rad: (T,) their heading (facing) at each stage, `map`.
+        sight: (T, S, S) `sight_masks`.
 
     Returns:
         (T, K, S, S) float32 costs.
@@ -174,9 +203,8 @@ def stage_costs(
     rel = (np.asarray(person_xy_m, dtype=np.float64) - np.asarray(centre_xy_m, dtype=np.float64)).astype(np.float32)
     yaw = np.asarray(person_yaw_rad, dtype=np.float64)
     ax, ay = lattice.axis_xy[:, 0, None, None], lattice.axis_xy[:, 1, None, None]
-    # the field-of-view term in cosines (no arccos per state): fov_weight at twice the half field of view off axis
-    cos_half = math.cos(lattice.half_fov_rad)
-    fov_scale = cos_half - math.cos(2 * lattice.half_fov_rad)
+    # the off-axis term in cosines (no arccos per state): 0 on the axis, fov_weight from twice the half field of view
+    off_scale = 1.0 - math.cos(2 * lattice.half_fov_rad)
     # lattice cells lie every cell_m: the nearest allowed cell is on average half a cell beyond the limit
     near = np.float32(lattice.fit_m - 0.5 * p.cell_m)
     out = np.empty((rel.shape[0], *lattice.cam_x_m.shape), dtype=np.float32)
@@ -186,7 +214,8 @@ def stage_costs(
         cos_g = -(dx * np.float32(math.cos(yaw[t])) + dy * np.float32(math.sin(yaw[t]))) / d
         cos_b = (dx * ax + dy * ay) / d
         cost = d / np.maximum(cos_g, np.float32(p.cos_floor))
-        cost += np.float32(p.fov_weight / fov_scale) * np.maximum(np.float32(cos_half) - cos_b, 0.0)
+        off_axis = np.minimum((np.float32(1.0) - cos_b) * np.float32(1.0 / off_scale), np.float32(1.0))
+        cost += np.float32(p.fov_weight) * np.where(sight[t][None], off_axis, np.float32(1.0))
         cost += np.float32(p.near_weight_per_m) * np.maximum(near - d, 0.0)
         out[t] = cost
     return out
@@ -233,6 +262,7 @@ def _best_next(lattice: Lattice, value: NDArrayF32, blocked: NDArrayF32) -> NDAr
 
 def plan_dp(
     lattice: Lattice,
+    view: ViewModel,
     free: FreeSpace,
     robot: RobotModel,
     pose: NDArrayFloat,
@@ -243,6 +273,7 @@ def plan_dp(
 
     Args:
         lattice: the lattice.
+        view: the rear camera in the building (walls hide the person).
         free: the footprint check on the building's map.
         robot: the base's limits.
         pose: (3,) the robot's (x, y, yaw) in `map`.
@@ -253,7 +284,7 @@ def plan_dp(
     centre = np.asarray(pose[:2], dtype=np.float64)
     clear = free.clear(centre + lattice.offsets_m)
     blocked = _blocked_moves(lattice, clear)
-    costs = stage_costs(lattice, centre, person_xy_m, person_yaw_rad)
+    costs = stage_costs(lattice, centre, person_xy_m, person_yaw_rad, sight_masks(lattice, view, centre, person_xy_m))
     costs += np.where(clear, np.float32(0.0), np.float32(p.collision_cost))[None, None]
     values = [costs[-1]]
     for t in range(costs.shape[0] - 2, -1, -1):

@@ -299,7 +299,7 @@ def _law(
             ahead = joints[t + 1 : t + 1 + setup.protocol.future]
         now_yaw = float(person_yaw(joints[t : t + 1], root[t - 1], yaw0)[0])
         xy, yaw = _stage_future(setup, ahead, root[t], now_yaw)
-        plan = plan_dp(setup.lattice, setup.free, setup.robot, pose, xy, yaw)
+        plan = plan_dp(setup.lattice, setup.view, setup.free, setup.robot, pose, xy, yaw)
         return plan.v_mps, plan.w_rad_s, plan.poses
 
     return dp

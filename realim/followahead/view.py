@@ -24,7 +24,7 @@ __all__ = ["ViewModel"]
 # imaged only if its distortion-free projection also lies within this share of the image beyond each edge.
 _FOLD_MARGIN: Final = 0.25
 _STOP_SHORT_M: Final = 0.1  # the sight line ends this far before the point: a hand touching a wall stays seen
-_CHUNK: Final = 256  # frames per block of sight-line samples (memory)
+_SAMPLES_PER_BLOCK: Final = 1 << 20  # sight-line samples looked up at once (memory)
 
 
 @dataclass(frozen=True)
@@ -83,29 +83,59 @@ class ViewModel:
     def line_of_sight(self, poses: NDArrayFloat, points_map: NDArrayFloat) -> NDArrayBool:
         """(N, K) True where no occupied cell lies between the optical centre and the point (floor plane).
 
-        The sight line is sampled every half map cell, so a wall one cell thick is never stepped over.
-
         Args:
             poses: (N, 3) robot poses in `map`.
             points_map: (N, K, 3) points in `map`, metres; NaN points count as occluded.
         """
-        centre = self.T_map_optical(poses)[:, :2, 3]
+        centre = self.T_map_optical(poses)[:, None, :2, 3]
         pts = np.asarray(points_map, dtype=np.float64)[..., :2]
+        starts = np.broadcast_to(centre, pts.shape).reshape(-1, 2)
+        return self.clear_between(starts, pts.reshape(-1, 2)).reshape(pts.shape[:2])
+
+    def clear_between(self, from_xy_m: NDArrayFloat, to_xy_m: NDArrayFloat) -> NDArrayBool:
+        """(M,) True where no occupied cell lies on the segment from each point to its partner.
+
+        The segment is sampled every half map cell, so a wall one cell thick is never stepped over; it ends
+        `_STOP_SHORT_M` before its far end (a hand touching a wall stays seen).
+
+        Args:
+            from_xy_m: (M, 2) start points in `map`, metres (the camera).
+            to_xy_m: (M, 2) end points in `map`, metres (the person); NaN ends count as blocked.
+        """
+        a, b = np.asarray(from_xy_m, dtype=np.float64), np.asarray(to_xy_m, dtype=np.float64)
         step = 0.5 * self.grid.resolution_m
-        out = np.zeros(pts.shape[:2], dtype=bool)
-        for lo in range(0, pts.shape[0], _CHUNK):
-            c, p = centre[lo : lo + _CHUNK, None, :], pts[lo : lo + _CHUNK]
-            d = p - c
+        out = np.zeros(a.shape[0], dtype=bool)
+        chunk = max(
+            1,
+            _SAMPLES_PER_BLOCK
+            // max(1, math.ceil(float(np.nanmax(np.linalg.norm(b - a, axis=-1), initial=0.0)) / step)),
+        )
+        for lo in range(0, a.shape[0], chunk):
+            c, d = a[lo : lo + chunk], b[lo : lo + chunk] - a[lo : lo + chunk]
             length = np.linalg.norm(d, axis=-1)
             reach = np.nan_to_num(length - _STOP_SHORT_M, nan=0.0).clip(min=0.0)
             n = max(1, math.ceil(float(reach.max(initial=0.0)) / step) + 1)
             s = np.linspace(0.0, 1.0, n)  # fractions of each line's own reach
             with np.errstate(invalid="ignore", divide="ignore"):
-                unit = d / length[..., None]
-            samples = c[..., None, :] + unit[..., None, :] * (reach[..., None, None] * s[:, None])
-            blocked = self.grid.occupied_at(np.nan_to_num(samples, nan=0.0)).any(-1)
-            out[lo : lo + _CHUNK] = ~blocked & np.isfinite(length)
+                unit = d / length[:, None]
+            samples = c[:, None, :] + unit[:, None, :] * (reach[:, None, None] * s[:, None])
+            out[lo : lo + chunk] = ~self._occupied_at(samples).any(-1) & np.isfinite(length)
         return out
+
+    def _occupied_at(self, xy_m: NDArrayF64) -> NDArrayBool:
+        """(...,) True on occupied cells ((..., 2) points; NaN and off-grid points are not occupied)."""
+        g = self.grid
+        h, w = g.shape
+        with np.errstate(invalid="ignore"):
+            col = np.floor((xy_m[..., 0] - g.origin_xy_m[0]) / g.resolution_m)
+            row = np.floor((xy_m[..., 1] - g.origin_xy_m[1]) / g.resolution_m)
+        ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        flat = np.where(ok, np.nan_to_num(row) * w + np.nan_to_num(col), 0).astype(np.int64)
+        return self._occupied_flat[flat] & ok
+
+    @cached_property
+    def _occupied_flat(self) -> NDArrayBool:
+        return np.asarray(self.grid.occupied.ravel())
 
     def visible(self, poses: NDArrayFloat, points_map: NDArrayFloat) -> NDArrayBool:
         """(N, K) True where a point is imaged and not occluded."""
