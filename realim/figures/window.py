@@ -81,7 +81,7 @@ class WindowView:
 
     Attributes:
         window_id: "<sequence>.<start frame>".
-        title: the panel title (the id, and the ranking error with --worst).
+        title: the panel title (the id; with --worst also the ranking error, on a second line).
         T_map_actor: (4, 4) actor frame -> `map`.
         history_map: (H, 18, 3) observed history in `map`, metres.
         truth_map: (F, 18, 3) true future in `map`, metres.
@@ -144,6 +144,25 @@ def _window_errors_mm(pred: Prediction, truth: Truth, protocol: Protocol, by: Ra
     return horizon_errors(per_frame, horizons)[:, -1] * MM, horizons[-1].label
 
 
+def _worst_apart(truth: Truth, errors_mm: NDArrayF64, count: int) -> list[int]:
+    """The `count` windows with the largest errors that share no frame with a worse one.
+
+    Stride-1 windows overlap by all but one frame, so the plain top N is one situation N times over; taking the
+    worst first and then only windows of other sequences, or at least a window length apart, shows N situations.
+    """
+    window = truth.index.protocol.window
+    _, start = truth.index.locate(np.arange(errors_mm.size))
+    order = np.argsort(np.where(np.isfinite(errors_mm), -errors_mm, np.inf), kind="stable")
+    picked: list[int] = []
+    for i in order[np.isfinite(errors_mm[order])]:
+        seq = truth.seq_of_window[i]
+        if all(truth.seq_of_window[j] != seq or abs(int(start[j]) - int(start[i])) >= window for j in picked):
+            picked.append(int(i))
+            if len(picked) == count:
+                break
+    return picked
+
+
 def _pick(
     truth: Truth, preds: list[Prediction], protocol: Protocol, window_ids: tuple[str, ...], worst: int | None,
     by: RankBy, where: str,
@@ -164,10 +183,9 @@ def _pick(
             msg = "--worst ranks the windows of a prediction file; give one with -p"
             raise FigureError(msg)
         errors_mm, label = _window_errors_mm(preds[0], truth, protocol, by)
-        order = np.argsort(np.where(np.isfinite(errors_mm), -errors_mm, np.inf), kind="stable")
-        for i in order[:worst]:
-            chosen.append(int(i))
-            titles.append(f"{ids[i]} · {preds[0].metadata['method']} {by} {label} {errors_mm[i]:.0f} mm")
+        for i in _worst_apart(truth, errors_mm, worst):
+            chosen.append(i)
+            titles.append(f"{ids[i]}\n{preds[0].metadata['method']} {by} error {label}: {errors_mm[i]:.0f} mm")
     if not chosen:
         msg = "no window chosen: give --window ID (repeatable) or --worst N with a prediction file"
         raise FigureError(msg)
@@ -200,7 +218,7 @@ def load_windows(
     worst: int | None = None,
     by: RankBy = RankBy.PATH,
 ) -> tuple[WindowView, ...]:
-    """The windows to draw: those named, then the `worst` of the first prediction file.
+    """The windows to draw: those named, then the `worst` of the first prediction file that do not overlap.
 
     Raises:
         FigureError: an unknown window id, nothing chosen, a file for another dataset, or pose ranking of a

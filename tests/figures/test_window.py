@@ -115,6 +115,17 @@ def test_the_pose_panel_shows_the_skeletons_at_the_chosen_horizons(
     assert len(ax3[0].lines) == 7 * (len(DRAW_BONES) + 1)
 
 
+def worst_apart(ids: np.ndarray, errors: np.ndarray, count: int) -> list[int]:
+    """The worst windows, each of another sequence than the worse ones or 30 frames (a window) from them."""
+    picked: list[int] = []
+    for i in sorted(range(errors.size), key=lambda i: -errors[i]):
+        seq, start = str(ids[i]).rsplit(".", 1)
+        if all(str(ids[j]).rsplit(".", 1)[0] != seq or abs(int(ids[j].rsplit(".", 1)[1]) - int(start)) >= 30
+               for j in picked):  # fmt: skip
+            picked.append(i)
+    return picked[:count]
+
+
 def test_worst_windows_are_the_ones_with_the_largest_errors(
     sim_dataset: Path, sim_predictions: dict[str, Path]
 ) -> None:
@@ -131,9 +142,9 @@ def test_worst_windows_are_the_ones_with_the_largest_errors(
     for by, errors in ((RankBy.PATH, path_mm), (RankBy.POSE, pose_mm)):
         views = load_windows(ds, [sim_predictions["cv"]], split="default", set_name="test", protocol=V1, worst=3,
                              by=by)  # fmt: skip
-        expected = np.argsort(-errors, kind="stable")[:3]
+        expected = worst_apart(ids, errors, 3)
         assert [v.window_id for v in views] == ids[expected].tolist()
-        assert [v.title for v in views] == [f"{ids[i]} · cv {by} mean3s {errors[i]:.0f} mm" for i in expected]
+        assert [v.title for v in views] == [f"{ids[i]}\ncv {by} error mean3s: {errors[i]:.0f} mm" for i in expected]
     fig = window_figure(load_windows(ds, [sim_predictions["cv"], sim_predictions["zero"]], split="default",
                                      set_name="test", protocol=V1, window_ids=(str(ids[0]),), worst=4), V1)  # fmt: skip
     maps = [a for a in fig.axes if a.get_xlabel() == "actor x (m)"]
