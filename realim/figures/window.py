@@ -336,7 +336,16 @@ def _draw_paths(ax: Axes, view: WindowView, T_draw_map: NDArrayF64) -> None:
 
 
 def _horizon_frames(protocol: Protocol, pose_s: tuple[float, ...]) -> list[int]:
-    """0-based future frames nearest each requested horizon (frame k lies (k + 1) / rate seconds ahead)."""
+    """0-based future frames nearest each requested horizon (frame k lies (k + 1) / rate seconds ahead).
+
+    Raises:
+        FigureError: a horizon beyond the forecast (or before its first frame).
+    """
+    first_s, last_s = 1.0 / protocol.rate_hz, protocol.future / protocol.rate_hz
+    for s in pose_s:
+        if not first_s / 2.0 <= s <= last_s + first_s / 2.0:
+            msg = f"--pose {s:g}: {protocol.name} forecasts {first_s:g} s to {last_s:g} s ahead; pick a horizon in it"
+            raise FigureError(msg)
     return sorted({int(np.clip(round(s * protocol.rate_hz) - 1, 0, protocol.future - 1)) for s in pose_s})
 
 

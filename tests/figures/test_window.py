@@ -2,16 +2,18 @@
 are the ones with the largest errors; bad input is refused in one line."""
 
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROBOT_OFFSET_M, SPEED_MPS, V1, WALL_Y_M
+from conftest import ROBOT_OFFSET_M, SPEED_MPS, V1, WALL_Y_M, sideways_prediction
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 from mpl_toolkits.mplot3d import Axes3D
 
+from realim.benchmark.prediction import write_prediction
 from realim.benchmark.score import load_truth
 from realim.errors import SubmissionError
 from realim.figures.style import PNG_DPI, FigureError, save_figure
@@ -159,6 +161,9 @@ def test_bad_requests_are_refused_in_one_line(
         line_views(line_dataset, line_predictions, window_ids=("line_f1_seq1.999",))
     with pytest.raises(FigureError, match="no window chosen"):
         line_views(line_dataset, line_predictions)
+    views = line_views(line_dataset, line_predictions, window_ids=(WINDOW,))
+    with pytest.raises(FigureError, match=r"--pose 4: realim-v1 forecasts 0\.2 s to 3 s ahead"):
+        window_figure(views, V1, pose_s=(1.0, 4.0))
     with pytest.raises(SubmissionError, match=r"left\.npz: \d+ window ids are"):
         load_windows(open_dataset(sim_dataset), [line_predictions["left"]], split="default", set_name="test",
                      protocol=V1, window_ids=("x",))  # fmt: skip
@@ -170,3 +175,18 @@ def test_bad_requests_are_refused_in_one_line(
     write_json(renamed / "dataset.json", {**manifest, "name": "another-walk"})
     with pytest.raises(FigureError, match=r"left\.npz: made for dataset 'line-walk' 1\.0\.0, plotting 'another-walk'"):
         line_views(renamed, line_predictions, window_ids=(WINDOW,))
+
+
+def test_a_path_only_file_cannot_rank_by_pose(line_dataset: Path, tmp_path: Path) -> None:
+    pred = sideways_prediction(line_dataset, 1.0, "paths")
+    joints = np.full_like(pred.joints, np.nan)
+    joints[:, :, 17] = pred.joints[:, :, 17]
+    write_prediction(tmp_path / "paths.npz", replace(pred, joints=joints))
+    ds = open_dataset(line_dataset)
+    with pytest.raises(FigureError, match=r"method 'paths' forecasts paths only; rank its windows with --by path"):
+        load_windows(ds, [tmp_path / "paths.npz"], split="default", set_name="test", protocol=V1, worst=2,
+                     by=RankBy.POSE)  # fmt: skip
+    views = load_windows(ds, [tmp_path / "paths.npz"], split="default", set_name="test", protocol=V1, worst=2)
+    fig = window_figure(views, V1, pose_s=(1.0,))  # the forecast's root alone in the 3D panel, no limbs
+    ax3 = next(a for a in fig.axes if isinstance(a, Axes3D))
+    assert len(ax3.lines) == 2 * (len(DRAW_BONES) + 1) + 1
