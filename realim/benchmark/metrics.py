@@ -207,13 +207,14 @@ class Resampling:
 
     @property
     def units(self) -> int:
-        """Blocks drawn per round: W single windows, the non-empty sequences, or sum_s ceil(n_s / L_s)."""
+        """Random blocks drawn per round: W single windows, the non-empty sequences, or sum_s ceil(n_s / L_s) over
+        the sequences longer than one block (a sequence that is one block adds the same windows every round)."""
         sizes = self.window_counts.tolist()
         if self.method is IntervalMethod.WINDOWS:
             return int(self.seq_of_window.size)
         if self.method is IntervalMethod.SEQUENCES:
             return sum(1 for n in sizes if n)
-        return sum(math.ceil(n / b) for n, b in zip(sizes, self.block_windows, strict=True))
+        return sum(math.ceil(n / b) for n, b in zip(sizes, self.block_windows, strict=True) if n > b)
 
 
 def resampling(

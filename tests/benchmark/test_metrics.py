@@ -122,7 +122,7 @@ def test_design_blocks_span_four_window_lengths_of_frames() -> None:
     dense = np.concatenate([np.arange(1500), np.arange(1500), np.arange(50)])
     design = resampling(seq, dense, window_frames=30)
     assert design.method is IntervalMethod.BLOCKS and design.block_frames == 120
-    assert design.block_windows == (120, 120, 50) and design.units == 13 + 13 + 1  # a short sequence: one block
+    assert design.block_windows == (120, 120, 50) and design.units == 13 + 13  # one block never varies
     sparse = resampling(seq, dense * 200, window_frames=30)  # windows 200 frames apart overlap nothing
     assert sparse.block_windows == (1, 1, 1) and sparse.units == 3050
     short = resampling(np.repeat([0, 1], 121), np.tile(np.arange(121), 2), window_frames=30)
@@ -130,6 +130,8 @@ def test_design_blocks_span_four_window_lengths_of_frames() -> None:
     tiny = resampling(np.zeros(40, dtype=np.int64), np.arange(40), window_frames=30)
     assert tiny.block_windows == (30,) and tiny.units == 2
     assert np.isnan(percentile_interval(np.ones((10, 1)), units=1)).all()  # one block: no interval at all
+    whole = resampling(np.repeat([0, 2], 4), np.tile(np.arange(4), 2), window_frames=30)  # sequence 1 is empty
+    assert whole.block_windows == (4, 1, 4) and whole.units == 0  # each sequence one block: nothing varies
     many = resampling(np.repeat(np.arange(25), 10), np.tile(np.arange(10), 25), window_frames=30)
     assert many.method is IntervalMethod.SEQUENCES and many.units == 25
 
