@@ -50,7 +50,8 @@ def plot() -> None:
 @click.option("--window", "window_ids", multiple=True, help="Window id <sequence>.<start frame> (repeatable).")
 @click.option("--predictions", "-p", multiple=True, type=existing_path,
               help="Prediction file whose forecast is drawn (repeatable; red shades in the order given).")  # fmt: skip
-@click.option("--worst", type=click.IntRange(min=1), help="Also draw the N windows the first file forecasts worst.")
+@click.option("--worst", type=click.IntRange(min=1),
+              help="Also draw the N windows the first file forecasts worst, each a window apart.")  # fmt: skip
 @click.option("--by", type=click.Choice(["path", "pose"]), default="path", show_default=True,
               help="Error that ranks --worst, at the protocol's last reported horizon (mean over 3 s).")  # fmt: skip
 @click.option("--extent", "extent_m", type=click.FloatRange(min=0.5),
@@ -92,11 +93,11 @@ def plot_window(dataset_path: Path, window_ids: tuple[str, ...], predictions: tu
 @plot.command("errors")
 @click.argument("records", metavar="SCORE.json...", nargs=-1, required=True, type=existing_path)
 @click.option("--per-building", is_flag=True, help="Small multiples: one row of panels per building.")
-@click.option("--protocol", "protocol_file", type=existing_path,
-              help="Protocol file the records were scored under, if it is not a built-in one.")  # fmt: skip
+@click.option("--protocol", "protocol_name",
+              help="Protocol (name or file) of the records [default: the built-in one they name].")  # fmt: skip
 @width_option
 @_out_option("errors.svg")
-def plot_errors(records: tuple[Path, ...], per_building: bool, protocol_file: Path | None, width: str | None,
+def plot_errors(records: tuple[Path, ...], per_building: bool, protocol_name: str | None, width: str | None,
                 out: Path) -> None:  # fmt: skip
     """Path and pose error against horizon, one line per method, 95 % intervals as bands.
 
@@ -111,7 +112,7 @@ def plot_errors(records: tuple[Path, ...], per_building: bool, protocol_file: Pa
     from realim.figures.errors import error_figure, load_records
     from realim.figures.style import Width, save_figure
 
-    curves = load_records(list(records), load_protocol(protocol_file) if protocol_file else None)
+    curves = load_records(list(records), load_protocol(protocol_name) if protocol_name else None)
     fig = error_figure(curves, per_building=per_building, width=Width(width or "two"))
     _wrote(out, save_figure(fig, out), f"{len(records)} method{'s' * (len(records) != 1)}")
 

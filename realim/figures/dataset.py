@@ -148,12 +148,14 @@ def _draw_map(ax: Axes, panel: MapPanel, norm: Normalize) -> LineCollection:
               zorder=0, rasterized=True)  # fmt: skip
     segments = np.concatenate([np.stack([xy[:-1], xy[1:]], axis=1) for xy in panel.tracks_xy])
     lines = LineCollection(list(segments), array=np.concatenate(panel.speeds_m_s), cmap="viridis", norm=norm,
-                           linewidths=0.5, zorder=2, rasterized=True)  # fmt: skip
+                           linewidths=0.9, zorder=2, rasterized=True)  # fmt: skip
     ax.add_collection(lines)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.set_title(f"{panel.title} · {len(panel.sequences)} sequence{'s' * (len(panel.sequences) != 1)}")
+    ax.set_xlabel("map x (m)", fontsize=6)
+    ax.set_ylabel("map y (m)", fontsize=6)
     ax.tick_params(labelsize=5.5)
     return lines
 
