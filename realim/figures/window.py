@@ -117,7 +117,8 @@ def _read_predictions(
     """Prediction files through the validator `realim score` uses, and made for this very dataset.
 
     Raises:
-        SubmissionError: a file fails validation or names another dataset.
+        SubmissionError: a file fails validation against the set's windows.
+        FigureError: a file's metadata names another dataset (or another version of it).
     """
     ids = truth.index.window_ids()
     preds = [read_prediction(p, protocol=protocol, expected_ids=ids, split=split, set_name=set_name) for p in paths]
