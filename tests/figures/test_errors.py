@@ -94,3 +94,12 @@ def test_records_of_another_protocol_or_not_records_are_refused(score_records: d
         load_records([broken])
     with pytest.raises(FigureError, match=r"not a score record"):
         load_records([write(tmp_path / "list.json", {"windows": 3})])
+
+
+def test_a_null_interval_leaves_its_horizon_out_of_the_band(score_records: dict[str, Path], tmp_path: Path) -> None:
+    doc = record(score_records["cv"])
+    doc["ci95"]["path_mm"]["3.0s"] = None  # what the scorer writes where it has too few blocks for an interval
+    fig = error_figure(load_records([write(tmp_path / "partial.json", doc)]))
+    band = next(c for c in fig.axes[0].collections if isinstance(c, PolyCollection))
+    xs = np.asarray(band.get_paths()[0].vertices, dtype=np.float64)[:, 0]
+    assert xs.max() == pytest.approx(2.0) and np.allclose(fig.axes[0].lines[0].get_xdata(), [0.5, 1.0, 1.5, 2.0, 3.0])
