@@ -23,6 +23,27 @@ from realim.geometry import rot_z, se3
 from realim.schema import schema_errors
 from realim.typing import NDArrayF64
 
+__all__ = [
+    "DEFAULT_RIG",
+    "BaseSpec",
+    "CameraRole",
+    "CameraSpec",
+    "Intrinsics",
+    "KeypointSource",
+    "KeypointSpec",
+    "Mount",
+    "RigProfile",
+    "Stream",
+    "TopicSpec",
+    "Transport",
+    "builtin_rigs",
+    "load_rig",
+    "rig_from_dict",
+    "rig_to_dict",
+    "scaled_rig",
+    "transport_topic",
+]
+
 DEFAULT_RIG: Final = "jiang2024"
 # Optical frame of a level camera looking along base +x: optical z = base x, x = -base y, y = -base z.
 _R_BASE_LEVEL_OPTICAL: Final = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])

@@ -9,6 +9,21 @@ from realim.errors import SimError
 from realim.format.skeleton import ROOT, Joint
 from realim.typing import NDArrayF64, NDArrayFloat
 
+__all__ = [
+    "EYE_HEIGHT_PER_STATURE",
+    "FACE_JOINTS",
+    "FACE_TEMPLATE",
+    "HEIGHT_MEAN_M",
+    "HEIGHT_RANGE_M",
+    "HEIGHT_SD_M",
+    "MEAN_PROPORTIONS",
+    "PROPORTION_SD",
+    "ActorBody",
+    "body_from_joints",
+    "mean_body",
+    "sample_actor",
+]
+
 # Standing eye height as a fraction of stature (Winter 2009, fig. 4.1, after Drillis & Contini 1966).
 EYE_HEIGHT_PER_STATURE: Final = 0.936
 # Mean segment lengths as fractions of stature. Limbs are joint-centre lengths of de Leva (1996, J. Biomech.

@@ -18,6 +18,22 @@ from realim.sim.gait_stats import steady_walking, step_events, torso_facing_rad
 from realim.sim.walker import Walk
 from realim.typing import NDArrayF64
 
+__all__ = [
+    "BANDAI_JOINT_MAP",
+    "BvhClip",
+    "BvhJoint",
+    "BvhJointMap",
+    "Motion",
+    "PositionMode",
+    "forward_kinematics",
+    "load_motion",
+    "parse_bvh",
+    "read_bvh",
+    "resolve_position_mode",
+    "retarget_walk",
+    "skeleton_from_bvh",
+]
+
 _ROTATION_CHANNELS: Final = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 _POSITION_CHANNELS: Final = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
 

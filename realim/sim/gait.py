@@ -25,6 +25,42 @@ from realim.sim.actor import FACE_JOINTS, ActorBody
 from realim.sim.walker import Walk
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayInt
 
+__all__ = [
+    "ARM_ABDUCTION_RAD",
+    "ARM_LAG_RAD",
+    "ARM_SWING_RAD_PER_MPS",
+    "BOB_PER_STEP_LENGTH",
+    "ELBOW_FLEX_PER_SWING",
+    "ELBOW_FLEX_RAD",
+    "LEAN_RAD_PER_MPS",
+    "LEG_EXTENSION_STANDING",
+    "LEG_EXTENSION_WALKING",
+    "MAX_ARM_SWING_RAD",
+    "MAX_REACH",
+    "MAX_STEP_FORWARD_PER_LEG",
+    "MAX_STEP_SIDEWAYS_PER_LEG",
+    "MIN_FLAT_S",
+    "MIN_STEP_WIDTH_PER_STATURE",
+    "MOVING_STEPS",
+    "NORMAL_SPEED_MPS",
+    "REPLACE_DISTANCE_M",
+    "REPLACE_YAW_RAD",
+    "SMALL_STEP_S",
+    "STANCE_LOOKAHEAD_STEPS",
+    "STAND_SPEED_MPS",
+    "STEP_FREQUENCY_RANGE_HZ",
+    "STEP_WIDTH_PER_STATURE",
+    "SWAY_M",
+    "TURN_PER_STEP_RAD",
+    "TURN_RATE_RAD_S",
+    "WALK_RATIO_PER_STATURE_S",
+    "GaitResult",
+    "GaitStyle",
+    "pose_walk",
+    "sample_gait_style",
+    "step_frequency_hz",
+]
+
 # Walk ratio (step length / step frequency) per metre of stature, seconds: f = sqrt(v / (ratio * stature)).
 # Bandai Namco capture, 4 straight takes: 0.223-0.234 (mean 0.229); Sekiya & Nagasaki (1998) report a walk
 # ratio of about 0.0064 m/(steps/min) for adults, i.e. 0.38 m s, or 0.229 s per metre at 1.68 m.

@@ -11,6 +11,8 @@ from realim.format.skeleton import ROOT, Joint
 from realim.sim.actor import EYE_HEIGHT_PER_STATURE
 from realim.typing import NDArrayF64, NDArrayFloat
 
+__all__ = ["GaitStats", "gait_statistics", "steady_walking", "step_events", "torso_facing_rad"]
+
 _SMOOTH_S: Final = 1.0  # window that averages out the within-stride sway of the pelvis
 _CROSSING_BAND_M: Final = 0.02  # hysteresis on the ankles' fore-aft separation, against jitter
 _DETREND_S: Final = 2.5  # longer than the slowest stride: what the separation keeps over it is no step

@@ -13,6 +13,8 @@ from scipy.interpolate import CubicSpline
 from realim.sim.params import check_finite_nonnegative
 from realim.typing import NDArrayF64, NDArrayFloat
 
+__all__ = ["GRAVITY_MPS2", "ImuNoise", "ImuSamples", "simulate_imu"]
+
 GRAVITY_MPS2 = 9.80665
 
 

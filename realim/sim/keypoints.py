@@ -18,6 +18,17 @@ from realim.sim.params import check_finite_nonnegative
 from realim.sim.sensors import visible_points
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
 
+__all__ = [
+    "COCO",
+    "CONF_CUTOFF",
+    "JOINT_HALF_DEPTH_M",
+    "NOISE_FREE",
+    "Detection",
+    "KeypointModel",
+    "detect_person",
+    "publish_latency_s",
+]
+
 COCO: Final = 17
 CONF_CUTOFF: Final = 0.5  # ultralytics zeroes the coordinates of keypoints below this confidence
 # Half-depth of the body at each COCO joint, metres: how far in front of a joint its own visible surface may

@@ -15,6 +15,8 @@ from realim.sim.params import check_finite_nonnegative
 from realim.sim.walker import smooth_noise
 from realim.typing import NDArrayF64, NDArrayFloat
 
+__all__ = ["UKF_DRIFT", "VISUAL_DRIFT", "Odometry", "OdometryDrift", "simulate_odometry"]
+
 
 @dataclass(frozen=True)
 class OdometryDrift:

@@ -6,6 +6,8 @@ from typing import Any
 
 from realim.errors import SimError
 
+__all__ = ["check_finite_nonnegative", "check_positive"]
+
 
 def check_finite_nonnegative(params: Any) -> None:
     """Every float (or float pair) field of a dataclass must be finite and >= 0; pairs must be (low, high).

@@ -18,6 +18,21 @@ from realim.errors import SimError
 from realim.format.maps import FREE, OCCUPIED, OccupancyGrid
 from realim.typing import NDArrayF64, NDArrayFloat, NDArrayInt
 
+__all__ = [
+    "PlanningGraph",
+    "build_planning_graph",
+    "demo_floor",
+    "drop_collinear",
+    "grid_from_boxes",
+    "heading_and_curvature",
+    "node_path",
+    "resample_polyline",
+    "segment_min_clearance",
+    "shortcut_path",
+    "smooth_polyline",
+    "smooth_within_clearance",
+]
+
 # Forward half of the 8-neighbourhood: every undirected edge is listed once.
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
 

@@ -26,6 +26,18 @@ from realim.sim.planner import PlanningGraph, build_planning_graph, node_path
 from realim.sim.walker import STEP_M, Walk, smooth_noise
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat
 
+__all__ = [
+    "SIM_IM_RIG",
+    "RobotParams",
+    "fraction_in_view",
+    "lead_reference",
+    "person_in_view",
+    "person_points_map",
+    "person_reversals",
+    "points_in_view",
+    "simulate_robot",
+]
+
 _REVERSAL_TURN_RAD: Final = 2.5  # the person's direction turns more than this within the window: a U-turn
 _FACE_BLEND_MPS: Final = 0.3  # below this commanded speed the robot turns its camera toward the person
 _REFERENCE_SMOOTH_S: Final = 0.15  # time smoothing of the reference point

@@ -23,6 +23,21 @@ from realim.format.maps import OccupancyGrid
 from realim.raw.rosmsgs import RosVersion, typestore
 from realim.typing import NDArrayF64
 
+__all__ = [
+    "COLOR_FORMAT",
+    "COMPRESSED_DEPTH_HEADER",
+    "DEPTH_FORMAT",
+    "BagFormat",
+    "Compression",
+    "McapSink",
+    "MessageFactory",
+    "Ros1BagSink",
+    "Ros2BagSink",
+    "Sink",
+    "Topic",
+    "open_sinks",
+]
+
 COMPRESSED_DEPTH_HEADER: Final = struct.pack("<iff", 0, 0.0, 0.0)  # compressed_depth ConfigHeader (unused for 16UC1)
 COLOR_FORMAT: Final = "rgb8; jpeg compressed bgr8"
 DEPTH_FORMAT: Final = "16UC1; compressedDepth png"

@@ -26,6 +26,20 @@ from realim.sim.actor import ActorBody
 from realim.sim.building import Building, face_rgb
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt, NDArrayU8
 
+__all__ = [
+    "BONES",
+    "BodyPart",
+    "CameraRays",
+    "Capsules",
+    "DepthNoise",
+    "Frame",
+    "SceneRenderer",
+    "body_capsules",
+    "camera_rays",
+    "ray_capsule_depth",
+    "visible_points",
+]
+
 _REFERENCE_STATURE_M: Final = 1.72
 _NOISE_BANK: Final = 2048  # side of the precomputed standard-normal field depth noise is cut from
 

@@ -22,6 +22,21 @@ from realim.sim.gait import pose_walk
 from realim.sim.robot import SIM_IM_RIG, person_in_view, simulate_robot
 from realim.sim.walker import StyleCode, Walk, WalkerParams, simulate_walk
 
+__all__ = [
+    "EPOCH_START_S",
+    "GOAL_KINDS",
+    "RIG_NAME",
+    "SequencePlan",
+    "SynthConfig",
+    "actor_pool",
+    "building_specs",
+    "load_clips",
+    "sequence_plans",
+    "simulate_sequence",
+    "simulated_sequences",
+    "synth_canonical",
+]
+
 # Real-IM was recorded in 2023; stamps start on a fixed date so that the same seed gives the same bytes.
 EPOCH_START_S: Final = 1_700_000_000.0
 GOAL_KINDS: Final = (

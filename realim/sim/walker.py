@@ -37,6 +37,18 @@ from realim.sim.planner import (
 )
 from realim.typing import NDArrayBool, NDArrayF64, NDArrayFloat, NDArrayInt, NDArrayU8
 
+__all__ = [
+    "REVERSAL_RAD",
+    "STEP_M",
+    "StyleCode",
+    "Walk",
+    "WalkerParams",
+    "simulate_walk",
+    "smooth_noise",
+    "speed_profile",
+    "stationary",
+]
+
 STEP_M: Final = 0.05  # arc-length spacing of the smoothed path samples
 REVERSAL_RAD: Final = 2.0  # a change of direction above this (about 115 deg) is a U-turn, not a corner
 _DIRECTION_PROBE_M: Final = 0.5  # arc length over which a leg's start and end directions are measured
