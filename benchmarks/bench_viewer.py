@@ -41,9 +41,9 @@ from realim.benchmark.protocol import load_protocol
 from realim.format.dataset import dataset_writer, open_dataset
 from realim.format.sequence import PointCloud, Sequence, read_sequence
 from realim.models.baselines import predict_baseline
+from realim.palette import PERSON_RGB
 from realim.sim.synth import SynthConfig, synth_canonical
 from realim.viewer.browser import Page, chromium, chromium_available
-from realim.viewer.palette import PERSON_RGB
 from realim.viewer.probe import Probe, gui_uuid
 
 VOXEL_M = 0.05

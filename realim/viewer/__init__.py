@@ -10,7 +10,6 @@ __all__ = [
     "export",
     "forecasts",
     "nodes",
-    "palette",
     "panel",
     "probe",
     "scene",

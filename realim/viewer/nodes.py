@@ -22,10 +22,10 @@ from enum import StrEnum, unique
 import numpy as np
 import viser
 
+from realim import palette
 from realim.format.camera import MountedCamera
 from realim.format.skeleton import ROOT
 from realim.typing import NDArrayF32
-from realim.viewer import palette
 from realim.viewer.forecasts import Forecasts
 from realim.viewer.scene import (
     bone_segments,

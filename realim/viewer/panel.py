@@ -6,7 +6,7 @@ from enum import StrEnum, unique
 import numpy as np
 import viser
 
-from realim.viewer import palette
+from realim import palette
 from realim.viewer.forecasts import Forecasts, Metric
 from realim.viewer.nodes import ColorMode, Layer
 from realim.viewer.source import SequenceView

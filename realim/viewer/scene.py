@@ -13,8 +13,8 @@ import numpy as np
 from realim.format.camera import PinholeCamera
 from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import DRAW_BONES, ROOT
+from realim.palette import occupancy_shades
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayU8
-from realim.viewer.palette import occupancy_shades
 
 __all__ = [
     "MAX_TEXTURE_PX",

@@ -16,10 +16,10 @@ from viser import _messages
 from realim.format.dataset import open_dataset
 from realim.format.sequence import SequenceReader
 from realim.format.skeleton import ROOT
+from realim.palette import height_colors
 from realim.typing import NDArrayFloat
 from realim.viewer.app import ViewerApp, ViewerConfig, open_viewer
 from realim.viewer.nodes import skeleton_frames
-from realim.viewer.palette import height_colors
 from realim.viewer.probe import Frame, Probe, gui_uuid, node_updates, nodes_added
 from realim.viewer.scene import bone_segments, fill_missing, forecast_segments, ground_texture
 

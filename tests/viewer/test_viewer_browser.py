@@ -12,10 +12,10 @@ from click.testing import CliRunner
 from realim.cli import cli
 from realim.format.maps import OccupancyGrid
 from realim.format.sequence import SequenceReader
+from realim.palette import FREE_SHADE, HISTORY_RGB, OCCUPIED_SHADE, PERSON_RGB, UNKNOWN_SHADE
 from realim.typing import NDArrayBool, NDArrayInt, NDArrayU8
 from realim.viewer.app import ViewerConfig, open_viewer
 from realim.viewer.browser import Page, chromium, chromium_available
-from realim.viewer.palette import FREE_SHADE, HISTORY_RGB, OCCUPIED_SHADE, PERSON_RGB, UNKNOWN_SHADE
 from realim.viewer.scene import ground_texture
 from realim.viewer.server import server_url, start_server, stop_server
 

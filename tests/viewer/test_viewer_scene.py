@@ -7,8 +7,7 @@ from realim.format.camera import PinholeCamera
 from realim.format.maps import OccupancyGrid
 from realim.format.skeleton import DRAW_BONES, ROOT
 from realim.geometry import planar_pose, se3
-from realim.typing import NDArrayF32, NDArrayFloat
-from realim.viewer.palette import (
+from realim.palette import (
     FREE_SHADE,
     OCCUPIED_SHADE,
     UNKNOWN_SHADE,
@@ -17,6 +16,7 @@ from realim.viewer.palette import (
     prediction_name,
     prediction_rgb,
 )
+from realim.typing import NDArrayF32, NDArrayFloat
 from realim.viewer.scene import (
     bone_segments,
     decimate_path,
