@@ -60,7 +60,7 @@ class DPParams:
     """
 
     cell_m: float = 0.2
-    half_cells: int = 24
+    half_cells: int = 20
     yaw_bins: int = 24
     stage_frames: int = 2
     cos_floor: float = 0.25
@@ -166,15 +166,15 @@ def build_lattice(params: DPParams, robot: RobotModel, view: ViewModel, frame_dt
 
 def sight_masks(lattice: Lattice, view: ViewModel, centre_xy_m: NDArrayFloat, person_xy_m: NDArrayFloat) -> NDArrayBool:
     """(T, S, S) True where the person at each stage is within range and in sight of the lattice cell (no wall
-    between, floor plane), checked from every `sight_stride`-th cell."""
+    between, floor plane, on the view's pooled map), checked from every `sight_stride`-th cell."""
     p, side = lattice.params, lattice.side
     sub = lattice.offsets_m[:: p.sight_stride, :: p.sight_stride] + np.asarray(centre_xy_m, dtype=np.float64)
     pts = sub.reshape(-1, 2)
     person = np.asarray(person_xy_m, dtype=np.float64)
-    out = np.zeros((person.shape[0], pts.shape[0]), dtype=bool)
-    for t in range(person.shape[0]):
-        near = np.flatnonzero(np.linalg.norm(pts - person[t], axis=-1) <= p.sight_range_m)
-        out[t, near] = view.clear_between(pts[near], np.broadcast_to(person[t], (near.size, 2)))
+    near = np.linalg.norm(pts[None] - person[:, None], axis=-1) <= p.sight_range_m  # (T, P)
+    stage, cell = np.nonzero(near)
+    out = np.zeros(near.shape, dtype=bool)
+    out[stage, cell] = view.clear_between(pts[cell], person[stage], coarse=True)
     blocks = out.reshape(person.shape[0], *sub.shape[:2])
     full = np.repeat(np.repeat(blocks, p.sight_stride, axis=1), p.sight_stride, axis=2)
     return full[:, :side, :side]

@@ -25,6 +25,7 @@ __all__ = ["ViewModel"]
 _FOLD_MARGIN: Final = 0.25
 _STOP_SHORT_M: Final = 0.1  # the sight line ends this far before the point: a hand touching a wall stays seen
 _SAMPLES_PER_BLOCK: Final = 1 << 20  # sight-line samples looked up at once (memory)
+_COARSE_M: Final = 0.1  # cell of the planner's pooled map
 
 
 @dataclass(frozen=True)
@@ -92,50 +93,58 @@ class ViewModel:
         starts = np.broadcast_to(centre, pts.shape).reshape(-1, 2)
         return self.clear_between(starts, pts.reshape(-1, 2)).reshape(pts.shape[:2])
 
-    def clear_between(self, from_xy_m: NDArrayFloat, to_xy_m: NDArrayFloat) -> NDArrayBool:
+    def clear_between(self, from_xy_m: NDArrayFloat, to_xy_m: NDArrayFloat, *, coarse: bool = False) -> NDArrayBool:
         """(M,) True where no occupied cell lies on the segment from each point to its partner.
 
-        The segment is sampled every half map cell, so a wall one cell thick is never stepped over; it ends
-        `_STOP_SHORT_M` before its far end (a hand touching a wall stays seen).
+        Exact (`coarse=False`): the segment is sampled every half map cell, so a wall one cell thick is never
+        stepped over. Coarse (the planner's, five times fewer samples): the map is max-pooled to cells of
+        `_COARSE_M` (a coarse cell is occupied where any of its cells is) and sampled every coarse cell; walls
+        grow by up to a coarse cell, and a line may slip through a diagonal wall's corner. Either way the segment
+        ends `_STOP_SHORT_M` before its far end (a hand touching a wall stays seen).
 
         Args:
             from_xy_m: (M, 2) start points in `map`, metres (the camera).
             to_xy_m: (M, 2) end points in `map`, metres (the person); NaN ends count as blocked.
+            coarse: use the pooled map.
         """
         a, b = np.asarray(from_xy_m, dtype=np.float64), np.asarray(to_xy_m, dtype=np.float64)
-        step = 0.5 * self.grid.resolution_m
+        finite = np.asarray(np.isfinite(a).all(-1) & np.isfinite(b).all(-1))
+        a, b = np.where(finite[:, None], a, 0.0), np.where(finite[:, None], b, 0.0)
+        flat, shape, cell = self._pooled if coarse else (self._occupied_flat, self.grid.shape, self.grid.resolution_m)
+        step = cell if coarse else 0.5 * cell
+        d = b - a
+        length = np.linalg.norm(d, axis=-1)
+        reach = np.maximum(length - _STOP_SHORT_M, 0.0)
+        unit = d / np.maximum(length, 1e-9)[:, None]
+        n = max(1, math.ceil(float(reach.max(initial=0.0)) / step) + 1)
         out = np.zeros(a.shape[0], dtype=bool)
-        chunk = max(
-            1,
-            _SAMPLES_PER_BLOCK
-            // max(1, math.ceil(float(np.nanmax(np.linalg.norm(b - a, axis=-1), initial=0.0)) / step)),
-        )
+        chunk = max(1, _SAMPLES_PER_BLOCK // n)
+        s = np.linspace(0.0, 1.0, n)  # fractions of each line's own reach
+        x0, y0 = self.grid.origin_xy_m
         for lo in range(0, a.shape[0], chunk):
-            c, d = a[lo : lo + chunk], b[lo : lo + chunk] - a[lo : lo + chunk]
-            length = np.linalg.norm(d, axis=-1)
-            reach = np.nan_to_num(length - _STOP_SHORT_M, nan=0.0).clip(min=0.0)
-            n = max(1, math.ceil(float(reach.max(initial=0.0)) / step) + 1)
-            s = np.linspace(0.0, 1.0, n)  # fractions of each line's own reach
-            with np.errstate(invalid="ignore", divide="ignore"):
-                unit = d / length[:, None]
-            samples = c[:, None, :] + unit[:, None, :] * (reach[:, None, None] * s[:, None])
-            out[lo : lo + chunk] = ~self._occupied_at(samples).any(-1) & np.isfinite(length)
-        return out
-
-    def _occupied_at(self, xy_m: NDArrayF64) -> NDArrayBool:
-        """(...,) True on occupied cells ((..., 2) points; NaN and off-grid points are not occupied)."""
-        g = self.grid
-        h, w = g.shape
-        with np.errstate(invalid="ignore"):
-            col = np.floor((xy_m[..., 0] - g.origin_xy_m[0]) / g.resolution_m)
-            row = np.floor((xy_m[..., 1] - g.origin_xy_m[1]) / g.resolution_m)
-        ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-        flat = np.where(ok, np.nan_to_num(row) * w + np.nan_to_num(col), 0).astype(np.int64)
-        return self._occupied_flat[flat] & ok
+            sl = slice(lo, lo + chunk)
+            along = reach[sl, None] * s
+            col = np.floor((a[sl, 0, None] + unit[sl, 0, None] * along - x0) / cell).astype(np.int64)
+            row = np.floor((a[sl, 1, None] + unit[sl, 1, None] * along - y0) / cell).astype(np.int64)
+            ok = (row >= 0) & (row < shape[0]) & (col >= 0) & (col < shape[1])
+            hit = flat[np.where(ok, row * shape[1] + col, 0)] & ok
+            out[sl] = ~hit.any(-1)
+        return out & finite
 
     @cached_property
     def _occupied_flat(self) -> NDArrayBool:
         return np.asarray(self.grid.occupied.ravel())
+
+    @cached_property
+    def _pooled(self) -> tuple[NDArrayBool, tuple[int, int], float]:
+        """The occupancy max-pooled to about `_COARSE_M` cells: (flat cells, (rows, cols), cell edge in metres)."""
+        f = max(1, round(_COARSE_M / self.grid.resolution_m))
+        occ = self.grid.occupied
+        h, w = -(-occ.shape[0] // f) * f, -(-occ.shape[1] // f) * f
+        padded = np.zeros((h, w), dtype=bool)
+        padded[: occ.shape[0], : occ.shape[1]] = occ
+        pooled = padded.reshape(h // f, f, w // f, f).any(axis=(1, 3))
+        return pooled.ravel(), (h // f, w // f), f * self.grid.resolution_m
 
     def visible(self, poses: NDArrayFloat, points_map: NDArrayFloat) -> NDArrayBool:
         """(N, K) True where a point is imaged and not occluded."""

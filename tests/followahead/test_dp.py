@@ -21,7 +21,7 @@ def test_every_lattice_move_is_within_the_robots_limits() -> None:
     assert lat.dt_stage_s == pytest.approx(0.4)
     assert lat.n_max * 0.2 / lat.dt_stage_s <= ROBOT.v_max_mps  # 4 cells of 0.2 m in 0.4 s: 2 m/s
     assert lat.dk_max * (2 * math.pi / 24) / lat.dt_stage_s <= ROBOT.w_max_rad_s  # 2 bins of 15 deg: 1.31 rad/s
-    assert (lat.n_max, lat.dk_max, lat.side) == (4, 2, 49)
+    assert (lat.n_max, lat.dk_max, lat.side) == (4, 2, 41)
 
 
 def test_the_shifted_value_update_equals_a_brute_force_minimum() -> None:
