@@ -337,6 +337,16 @@ def compare_files(
     )  # fmt: skip
 
 
+def _rows(record: ComparisonRecord, metric: str) -> dict[str, HorizonDifference | None] | None:
+    """The record's per-horizon rows of "path_mm" or "pose_mm"."""
+    if metric == "path_mm":
+        return record["path_mm"]
+    if metric == "pose_mm":
+        return record["pose_mm"]
+    msg = f"no metric '{metric}' in a comparison record (path_mm, pose_mm)"
+    raise ValueError(msg)
+
+
 def distinguishable(record: ComparisonRecord, *, metric: str | None = None, label: str | None = None) -> bool:
     """Whether the comparison tells the two forecasts apart at 95 %: its interval of A - B leaves out zero.
 
@@ -348,8 +358,11 @@ def distinguishable(record: ComparisonRecord, *, metric: str | None = None, labe
 
     Returns:
         False where the record has no such comparison (path-only forecasts have no pose).
+
+    Raises:
+        ValueError: `metric` is neither "path_mm" nor "pose_mm".
     """
-    rows = record[metric or record["primary"]["metric"]]  # type: ignore[literal-required]
+    rows = _rows(record, metric or record["primary"]["metric"])
     if rows is None:
         return False
     row = rows.get(label or record["primary"]["label"])
@@ -369,7 +382,7 @@ def format_comparison(record: ComparisonRecord) -> str:
         f"{'':<14}{'A':>9}{'B':>9}{'A - B':>9}  {'95% interval':<20}{'p':>8}{'p Holm':>8}  verdict for A",
     ]
     for kind, title in (("path_mm", "path (mm)"), ("pose_mm", "pose (mm)")):
-        rows = record[kind]  # type: ignore[literal-required]
+        rows = _rows(record, kind)
         if rows is None:
             lines.append(f"{title}: n/a (a forecast or the data is path-only)")
             continue

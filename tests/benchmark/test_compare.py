@@ -46,6 +46,8 @@ def test_an_exact_difference_is_found_exactly(walk: Truth) -> None:
     assert record["verdict"] == "better" and distinguishable(record)
     assert record["pose_mm"] is not None and all(r is not None and r["p"] == 1.0 for r in record["pose_mm"].values())
     assert not distinguishable(record, metric="pose_mm", label="1.0s")
+    with pytest.raises(ValueError, match="no metric 'ade' in a comparison record"):
+        distinguishable(record, metric="ade")
     assert schema_errors(json.loads(json.dumps(record)), "compare") == []
 
 
