@@ -251,4 +251,3 @@ def admin_queue(ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
     """Everything the admin page shows."""
     require_admin(caller)
     return overview(ctx.db, ctx.site.config.lease_s)
-

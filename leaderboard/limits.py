@@ -68,9 +68,12 @@ def quota(session: Session, phase: Phase, team_id: int, now: dt.datetime) -> Quo
         select(Submission.created_at).where(*mine, counted, Submission.created_at > now - DAY)
         .order_by(Submission.created_at)
     ))  # fmt: skip
-    flying = session.scalar(
-        select(func.count()).where(*mine, Submission.state.in_((State.QUEUED.value, State.RUNNING.value)))
-    ) or 0
+    flying = (
+        session.scalar(
+            select(func.count()).where(*mine, Submission.state.in_((State.QUEUED.value, State.RUNNING.value)))
+        )
+        or 0
+    )
     per_day_left = phase.per_day - len(day_stamps)
     total_left = phase.total - total
     in_flight_left = phase.in_flight - flying

@@ -101,12 +101,24 @@ def truth_warning(phase_set: PhaseSet) -> str | None:
 
 
 def check_phases(config: SiteConfig) -> None:
-    """Load every phase of a configuration once, so a site is never made around a phase that cannot be scored.
+    """Load every phase of a configuration once, so a site is never made around a phase that cannot be scored
+    or that gives another phase's hidden futures away.
+
+    A phase that is not hidden serves every window of its set, and stride-1 histories hold the futures of
+    earlier windows: no such phase may cover a sequence that a hidden phase scores.
 
     Raises:
-        SiteError: the first phase that does not load.
+        SiteError: the first phase that does not load, or a leak between two phases.
     """
+    loaded = []
     for p in config.phases:
         phase = Phase(name=p.name, split=p.split, set_name=p.set_name, protocol=p.protocol, hidden=p.hidden,
                       private_share=p.private_share)  # fmt: skip
-        load_phase_set(phase, config.dataset, b"check")
+        loaded.append((p, set(load_phase_set(phase, config.dataset, b"check").truth.index.sequence_ids)))
+    for hidden, scored in ((p, seqs) for p, seqs in loaded if p.hidden):
+        for served, seqs in ((p, seqs) for p, seqs in loaded if not p.hidden):
+            if shared := sorted(scored & seqs):
+                msg = (f"phase '{served.name}' is not hidden, so it serves every window of sequence '{shared[0]}', "
+                       f"whose futures the hidden phase '{hidden.name}' scores; make '{served.name}' hidden or give "
+                       "it another set")  # fmt: skip
+                raise SiteError(msg)

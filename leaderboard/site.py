@@ -20,10 +20,11 @@ from typing import Final
 import yaml
 from sqlalchemy import select
 
-from realim.io import atomic_dir
+from realim.io import atomic_dir, refuse_existing
 from realim.leaderboard.config import SiteConfig, SiteError, config_to_dict, load_site_config
 from realim.leaderboard.db import Database, require_current, upgrade
 from realim.leaderboard.models import Phase
+from realim.leaderboard.phaseset import check_phases
 
 CONFIG_FILE: Final = "site.yaml"
 DB_FILE: Final = "realim.db"
@@ -88,8 +89,11 @@ def init_site(root: Path, config: SiteConfig) -> Site:
 
     Raises:
         OutputExistsError: `root` exists already.
+        SiteError: a phase cannot be scored, or would give a hidden phase's futures away (nothing is written).
     """
     root = Path(root).resolve()
+    refuse_existing(root)
+    check_phases(config)
     with atomic_dir(root) as tmp:
         for sub in ("store", "inputs", "logs"):
             (tmp / sub).mkdir()

@@ -54,7 +54,6 @@ def init(site_path: Path, dataset_path: Path | None, config_path: Path | None, d
     from realim.leaderboard.admin import add_team, add_token
     from realim.leaderboard.config import SiteError, load_site_config, site_config
     from realim.leaderboard.models import Scope
-    from realim.leaderboard.phaseset import check_phases
     from realim.leaderboard.seed import seed_site
     from realim.leaderboard.site import init_site
 
@@ -65,7 +64,6 @@ def init(site_path: Path, dataset_path: Path | None, config_path: Path | None, d
     else:
         msg = "give --dataset (and optionally --config site.yaml)"
         raise SiteError(msg)
-    check_phases(config)  # every phase loads before anything is written
     site = init_site(site_path, config)
     db = site.database()
     try:

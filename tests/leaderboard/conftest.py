@@ -1,11 +1,12 @@
 """A live benchmark site for the server tests: a real SQLite database in WAL mode, a real uvicorn server on a
 free local port (in a thread), a real worker process, and prediction files made by the project's baselines.
 
-Phases of the site (all on a split whose test set holds two sequences of the small simulated dataset):
-- `open`: every window (not hidden), no private half, small limits and a 1 MiB upload cap;
-- `test`: hidden (the protocol's hidden rule), public and private halves;
-- `closed`: closed in the past, with halves (its private half is public now);
-- `one`: one submission per team in all.
+Phases of the site, on a split of the small simulated dataset whose test set holds two sequences and whose val
+set one (a phase that is not hidden serves every window, so it may not share a sequence with a hidden one):
+- `test`: hidden (the protocol's hidden rule) on the test set, public and private halves;
+- `closed`: the same, closed in the past (its private half is public now);
+- `open`: every window of the val set (not hidden), no private half, small limits and a 1 MiB upload cap;
+- `one`: every window of the val set, one submission per team in all.
 """
 
 import datetime as dt
@@ -100,8 +101,9 @@ class Live:
         path = self.files / name
         if not path.exists():
             ds = open_dataset(self.dataset)
-            pred = predict_baseline(method, ds, split or self.split, "test", load_protocol(protocol))
-            if phase == "test":  # the hidden phase scores a subset of the set's windows
+            set_name = "test" if phase in ("test", "closed") else "val"
+            pred = predict_baseline(method, ds, split or self.split, set_name, load_protocol(protocol))
+            if phase in ("test", "closed"):  # a hidden phase scores a subset of the set's windows
                 pred = restrict_prediction(pred, self.phase_set(phase).window_ids)
             write_prediction(path, pred)
         return path
@@ -110,7 +112,7 @@ class Live:
 def _split_file(dataset: Path, out: Path) -> Path:
     ids = open_dataset(dataset).sequence_ids
     save_json(out, {"format": "realim-split", "format_version": 1, "name": "lb", "description": "two test sequences",
-                    "sets": {"train": [ids[1], ids[2]], "test": [ids[0], ids[3]]}})  # fmt: skip
+                    "sets": {"train": [ids[2]], "val": [ids[1]], "test": [ids[0], ids[3]]}})  # fmt: skip
     return out
 
 
@@ -129,12 +131,13 @@ def live(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterato
     root = tmp_path_factory.mktemp("lb")
     split = str(_split_file(sim_dataset, root / "lb-split.json"))
     phases = (
-        PhaseConfig(name="open", split=split, hidden=False, private_share=0.0, max_upload_mb=1,
+        PhaseConfig(name="open", split=split, set_name="val", hidden=False, private_share=0.0, max_upload_mb=1,
                     limits=Limits(per_day=4, total=6, in_flight=3)),
         PhaseConfig(name="test", split=split, hidden=True, private_share=0.5),
-        PhaseConfig(name="closed", split=split, hidden=False, private_share=0.5, opens=PAST,
+        PhaseConfig(name="closed", split=split, hidden=True, private_share=0.5, opens=PAST,
                     closes=PAST + dt.timedelta(days=1)),
-        PhaseConfig(name="one", split=split, hidden=False, private_share=0.0, limits=Limits(per_day=1, total=1)),
+        PhaseConfig(name="one", split=split, set_name="val", hidden=False, private_share=0.0,
+                    limits=Limits(per_day=1, total=1)),
     )  # fmt: skip
     site = init_site(root / "site", site_config(sim_dataset, title="Test bench", phases=phases, lease_s=5.0))
     seed_site(site, reference=True, echo=lambda _line: None)

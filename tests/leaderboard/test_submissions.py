@@ -69,7 +69,7 @@ def test_a_submission_is_scored_with_exactly_the_figures_of_realim_score(live: L
     sub = _wait_scored(live, live.team_a, sid)
     out = tmp_path / "score.json"
     res = CliRunner().invoke(cli, ["score", str(pred), "--dataset", str(live.dataset), "--split", live.split,
-                                   "--json", str(out)])  # fmt: skip
+                                   "--set", "val", "--json", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     expected = json.loads(out.read_text())
     assert sub["public"] == expected  # no private half in this phase: the public figures are the whole set's
