@@ -81,3 +81,18 @@ def test_the_driven_trajectory_is_a_unicycle_within_the_limits_and_never_touches
         pts = np.concatenate([drive.poses[:, :2], *arcs])
         gap = np.maximum(np.abs(pts[:, None] - walls[None]) - 0.5 * grid.resolution_m, 0.0)
         assert np.linalg.norm(gap, axis=-1).min() > robot.footprint_radius_m, controller
+
+
+def test_a_path_only_forecast_steers_by_the_direction_of_motion(
+    corridor: tuple[TaskSetup, dict[Controller, Drive]],
+) -> None:
+    setup, drives = corridor
+    track = walk([(2.0, 3.0), (22.0, 3.0)], 1.2, PROTOCOL.rate_hz)
+    starts = np.arange(track.t.size - H - F + 1)
+    cv = constant_velocity(track.joints_map[starts[:, None] + np.arange(H)], F)
+    cv[:, :, :17] = np.nan  # roots only, as path-only prediction files carry
+    episode = Episode(frames=starts + H - 1, windows=starts)
+    path_only = drive_episode(setup, Controller.DP_FORECAST, track, episode, cv)
+    assert path_only.figures.detected.mean() > 0.95
+    full = drives[Controller.DP_FORECAST].figures  # walking straight, facing where they go: the same view
+    assert path_only.figures.area.mean() == pytest.approx(full.area.mean(), rel=0.05)
