@@ -1,1 +1,26 @@
 """The benchmark server and its hosted submissions."""
+
+__all__ = [
+    "admin",
+    "api",
+    "auth",
+    "board",
+    "client",
+    "config",
+    "db",
+    "intake",
+    "limits",
+    "migrations",
+    "models",
+    "pages",
+    "phaseset",
+    "plots",
+    "queue",
+    "scoring",
+    "seed",
+    "server",
+    "site",
+    "store",
+    "web",
+    "worker",
+]

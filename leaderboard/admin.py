@@ -16,6 +16,22 @@ from realim.leaderboard.db import Database
 from realim.leaderboard.models import Event, Phase, Scope, State, Submission, Team, Worker, utcnow
 from realim.leaderboard.queue import cancel, queue_status, requeue_for_rescore
 
+__all__ = [
+    "HOSTED_TEAM",
+    "add_team",
+    "add_token",
+    "cancel_submission",
+    "hosted_team",
+    "overview",
+    "phase_by_name",
+    "rescore_phase",
+    "revoke",
+    "set_hidden",
+    "set_phase_dates",
+    "team_by_name",
+    "tokens",
+]
+
 HOSTED_TEAM = "realim (hosted)"
 
 

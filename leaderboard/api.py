@@ -31,6 +31,32 @@ from realim.leaderboard.web import (
     submission_json,
 )
 
+__all__ = [
+    "AnyCaller",
+    "Ctx",
+    "MaybeCaller",
+    "OrderQ",
+    "SortQ",
+    "SubsetQ",
+    "admin_queue",
+    "board_csv_route",
+    "board_json",
+    "cancel_submission",
+    "hide",
+    "limits",
+    "me",
+    "my_submissions",
+    "phase_detail",
+    "phase_inputs",
+    "phase_json",
+    "phases",
+    "rescore",
+    "router",
+    "status",
+    "submission",
+    "submit",
+]
+
 router = APIRouter(prefix="/api/v1")
 Ctx = Annotated[Context, Depends(context)]
 MaybeCaller = Annotated[Caller | None, Depends(optional_caller)]

@@ -21,6 +21,20 @@ from sqlalchemy.orm import Session
 
 from realim.leaderboard.models import Scope, Team, Token, utcnow
 
+__all__ = [
+    "PREFIX",
+    "SESSION_DAYS",
+    "AuthError",
+    "Caller",
+    "SlowDown",
+    "create_token",
+    "revoke_token",
+    "session_cookie",
+    "team_tokens",
+    "verify_cookie",
+    "verify_token",
+]
+
 PREFIX: Final = "rlm"
 SESSION_DAYS: Final = 7
 

@@ -19,6 +19,8 @@ from sqlalchemy.orm import Session
 from realim.benchmark.protocol import load_protocol
 from realim.leaderboard.models import Phase, Result, Submission, Team
 
+__all__ = ["Column", "Row", "Subset", "board_csv", "board_rows", "columns", "primary_column"]
+
 
 @unique
 class Subset(StrEnum):

@@ -15,6 +15,20 @@ from tqdm import tqdm
 
 from realim.errors import RealimError
 
+__all__ = [
+    "CHUNK",
+    "FINAL_STATES",
+    "ClientError",
+    "Server",
+    "board",
+    "format_board",
+    "rank_of",
+    "submission",
+    "submissions",
+    "upload",
+    "wait",
+]
+
 CHUNK: Final = 1 << 18
 FINAL_STATES: Final = frozenset({"scored", "failed", "error", "cancelled"})
 

@@ -14,6 +14,18 @@ import yaml
 
 from realim.errors import RealimError
 
+__all__ = [
+    "DEFAULT_UPLOAD_MB",
+    "Limits",
+    "PhaseConfig",
+    "SiteConfig",
+    "SiteError",
+    "config_to_dict",
+    "load_site_config",
+    "phase_from_dict",
+    "site_config",
+]
+
 DEFAULT_UPLOAD_MB: Final = 256  # a 2,342-window file is 7.6 MiB; samples (K = 20) make it about 150 MiB
 
 

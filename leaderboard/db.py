@@ -22,6 +22,17 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from realim.leaderboard.config import SiteError
 
+__all__ = [
+    "BUSY_TIMEOUT_MS",
+    "IMMEDIATE",
+    "Database",
+    "current_revision",
+    "head_revision",
+    "make_engine",
+    "require_current",
+    "upgrade",
+]
+
 BUSY_TIMEOUT_MS: Final = 30_000
 IMMEDIATE: Final = "realim_immediate"  # execution option: begin SQLite transactions with BEGIN IMMEDIATE
 

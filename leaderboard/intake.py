@@ -21,6 +21,8 @@ from realim.leaderboard.queue import event
 from realim.leaderboard.scoring import validate_upload
 from realim.leaderboard.store import Incoming, Store
 
+__all__ = ["Accepted", "Refused", "accept", "check_open", "check_quota"]
+
 
 class Refused(Exception):  # noqa: N818 (an answer to the client, not a server fault)
     """An upload or request refused: the HTTP status and the one-line reason the client is shown."""

@@ -14,6 +14,8 @@ from sqlalchemy.orm import Session
 
 from realim.leaderboard.models import Phase, State, Submission
 
+__all__ = ["DAY", "Quota", "counted_states", "quota"]
+
 DAY = dt.timedelta(hours=24)
 
 

@@ -14,6 +14,22 @@ from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.types import TypeDecorator
 
+__all__ = [
+    "Base",
+    "Event",
+    "Kind",
+    "Phase",
+    "Result",
+    "Scope",
+    "State",
+    "Submission",
+    "Team",
+    "Token",
+    "UTCDateTime",
+    "Worker",
+    "utcnow",
+]
+
 
 class UTCDateTime(TypeDecorator[dt.datetime]):
     """A timezone-aware UTC time stored as such on PostgreSQL and as naive UTC on SQLite (which has no zones)."""

@@ -24,6 +24,23 @@ from realim.leaderboard.plots import Series, error_plot
 from realim.leaderboard.queue import queue_status
 from realim.leaderboard.web import SESSION_COOKIE, Context, context, may_see_subset, optional_caller
 
+__all__ = [
+    "Ctx",
+    "admin_page",
+    "board_page",
+    "cell",
+    "index",
+    "interval",
+    "login",
+    "logout",
+    "num",
+    "router",
+    "submission_page",
+    "submission_plot",
+    "team_page",
+    "templates",
+]
+
 router = APIRouter(include_in_schema=False)
 templates = Jinja2Templates(directory=Path(__file__).parent / "templates")
 Ctx = Annotated[Context, Depends(context)]

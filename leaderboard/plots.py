@@ -11,6 +11,8 @@ from matplotlib.figure import Figure
 
 from realim.benchmark.protocol import Protocol
 
+__all__ = ["Series", "error_plot", "horizon_seconds"]
+
 
 @dataclass(frozen=True)
 class Series:

@@ -19,6 +19,22 @@ from sqlalchemy.orm import Session
 from realim.leaderboard.db import Database
 from realim.leaderboard.models import Event, Kind, Result, State, Submission, Worker, utcnow
 
+__all__ = [
+    "Job",
+    "LeaseLost",
+    "QueueStatus",
+    "cancel",
+    "claim",
+    "event",
+    "finish_error",
+    "finish_failed",
+    "finish_scored",
+    "heartbeat",
+    "queue_status",
+    "reap",
+    "requeue_for_rescore",
+]
+
 
 class LeaseLost(Exception):  # noqa: N818 (a condition the worker expects, not a fault)
     """The job's lease is no longer this worker's (expired and reclaimed, or the job was cancelled)."""

@@ -17,6 +17,8 @@ from realim.errors import SubmissionError
 from realim.leaderboard.models import Phase, Result
 from realim.leaderboard.phaseset import PhaseSet, load_phase_set
 
+__all__ = ["SUMMARY_KEYS", "Scorer", "summary", "validate_upload"]
+
 SUMMARY_KEYS = ("path_mm", "pose_mm", "final_displacement_mm", "collision_rate", "windows")
 
 

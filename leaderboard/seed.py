@@ -24,6 +24,8 @@ from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
 from realim.models.baselines import predict_baseline
 
+__all__ = ["BASELINES", "Echo", "Seeded", "ensure_inputs", "seed_site"]
+
 Echo = Callable[[str], None]
 BASELINES = ("zero", "cv", "kalman")
 

@@ -29,6 +29,8 @@ from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
 from realim.leaderboard.web import Context
 
+__all__ = ["Echo", "ServeOptions", "bind", "create_app", "log_config", "serve", "start_workers", "stop_workers"]
+
 Echo = Callable[[str], None]
 
 

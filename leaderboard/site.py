@@ -26,6 +26,8 @@ from realim.leaderboard.db import Database, require_current, upgrade
 from realim.leaderboard.models import Phase
 from realim.leaderboard.phaseset import check_phases
 
+__all__ = ["CONFIG_FILE", "DB_FILE", "SECRET_FILE", "Site", "init_site", "open_site", "upgrade_site"]
+
 CONFIG_FILE: Final = "site.yaml"
 DB_FILE: Final = "realim.db"
 SECRET_FILE: Final = "secret.key"

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
+__all__ = ["CHUNK", "SHA256_HEX", "Incoming", "Store", "TooLarge"]
+
 CHUNK: Final = 1 << 20
 SHA256_HEX: Final = frozenset("0123456789abcdef")
 

@@ -24,6 +24,19 @@ from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
 
+__all__ = [
+    "SESSION_COOKIE",
+    "Access",
+    "Context",
+    "context",
+    "may_see_subset",
+    "optional_caller",
+    "require_admin",
+    "required_caller",
+    "submission_access",
+    "submission_json",
+]
+
 SESSION_COOKIE = "realim_session"
 
 

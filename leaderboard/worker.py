@@ -35,6 +35,8 @@ from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
 
+__all__ = ["Echo", "WorkerOptions", "run_worker", "wait_for_queue"]
+
 Echo = Callable[[str], None]
 
 
