@@ -68,3 +68,15 @@ def test_clear_is_conservative_against_an_exact_disc_test() -> None:
     clear = free.clear(xy)
     assert not (clear & ~exact_clear).any()  # never says clear where the disc overlaps a blocked cell
     assert (clear == exact_clear).mean() > 0.9  # and is not wildly over-cautious
+
+
+def test_the_schema_refuses_a_base_without_a_limit() -> None:
+    doc = rig_to_dict(load_rig())
+    del doc["base"]["w_max_rad_s"]
+    with pytest.raises(ConvertError, match=r"rig: field 'base': 'w_max_rad_s' is a required property"):
+        rig_from_dict(doc)
+    doc["base"] = {"footprint_radius_m": 0.3, "v_max_mps": -1.0, "w_max_rad_s": 1.5}
+    with pytest.raises(
+        ConvertError, match=r"rig: field 'base\.v_max_mps': -1\.0 is less than or equal to the minimum of 0"
+    ):
+        rig_from_dict(doc)
