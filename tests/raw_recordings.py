@@ -62,7 +62,7 @@ def recording(factory: pytest.TempPathFactory, name: str) -> Path:
         minutes, seed, scale, fields = RECORDINGS[name]
         out = factory.getbasetemp() / "raw" / name
         config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=seed)
-        synth_raw(out, config, RawConfig(rig=small_rig(scale), **fields), progress=False)  # type: ignore[arg-type]
+        synth_raw(out, config, RawConfig(rig=small_rig(scale), **fields), progress=False)
         _CACHE[name] = out / SEQ
     return _CACHE[name]
 

@@ -89,8 +89,8 @@ def synth_canonical_command(
 ) -> None:
     """Write a canonical ground-truth dataset to OUT.
 
-    OUT is never overwritten. One sequence per walk (person skeleton, robot poses, cloud, map, the rig's cameras), `dataset.json`, a
-    default by-sequence split and a cross-building split.
+    OUT is never overwritten. One sequence per walk (person skeleton, robot poses, cloud, map, the rig's
+    cameras), `dataset.json`, a default by-sequence split and a cross-building split.
 
     \b
     Example:
@@ -177,8 +177,9 @@ def synth_raw_command(
 ) -> None:
     """Write raw robot recordings (ROS bags + rtabmap database) to OUT.
 
-    Per sequence a folder with the bags, the database and the truth beside them. Both RealSense cameras (rendered through the rig's camera models), IMU, odometry, tf and 2D keypoints, as
-    the paper's robot records them, with faults on request (docs/convert.md).
+    Per sequence a folder with the bags, the database and the truth beside them. Both RealSense cameras
+    (rendered through the rig's camera models), IMU, odometry, tf and 2D keypoints, as the paper's robot
+    records them, with faults on request (docs/convert.md).
 
     \b
     Example:

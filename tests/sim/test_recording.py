@@ -31,8 +31,11 @@ def faulty(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return recording(tmp_path_factory, "faulty")
 
 
-def read_all(paths: list[Path]) -> dict[str, list]:
-    out: dict[str, list] = {}
+Recorded = list[tuple[int, str, bytes]]  # receive time ns, message type, serialised message
+
+
+def read_all(paths: list[Path]) -> dict[str, Recorded]:
+    out: dict[str, Recorded] = {}
     with AnyReader(paths) as reader:
         for conn, t, raw in reader.messages():
             out.setdefault(conn.topic, []).append((t, conn.msgtype, raw))
@@ -86,7 +89,7 @@ def test_topics_rates_and_messages_follow_the_rig(formats: Path) -> None:
     depth = ts.deserialize_ros1(msgs[rig.rear.depth.recorded_topic][0][2], "sensor_msgs/msg/CompressedImage")
     assert depth.format == "16UC1; compressedDepth png" and bytes(depth.data[12:16]) == b"\x89PNG"
     statics = [ts.deserialize_ros1(raw, "tf2_msgs/msg/TFMessage") for _, _, raw in msgs["/tf_static"]]
-    parents = {}
+    parents: dict[str, list[str]] = {}
     for msg in statics:
         for tr in msg.transforms:
             parents.setdefault(tr.child_frame_id, []).append(tr.header.frame_id)
@@ -124,7 +127,7 @@ def test_the_containers_hold_the_same_messages(formats: Path) -> None:
 
     with (formats / f"{SEQ}.mcap").open("rb") as f:
         summary = make_reader(f).get_summary()
-    assert summary.header if hasattr(summary, "header") else True
+    assert summary is not None and summary.statistics is not None  # the writer finished the file
     counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
     assert counts == {k: len(v) for k, v in ros1.items()}
     assert {s.encoding for s in summary.schemas.values()} == {"ros1msg"}
@@ -156,16 +159,17 @@ def test_bad_raw_options_are_one_line_errors() -> None:
     with pytest.raises(SimError, match=r"--drop-rate 0\.9 is outside 0\.\.0\.5"):
         RawConfig(drop_rate=0.9)
     with pytest.raises(SimError, match="formats are ros1, ros2-sqlite3, ros2-mcap, mcap"):
-        RawConfig(formats=("ros3",))  # type: ignore[arg-type]
+        RawConfig(formats=("ros3",))
     with pytest.raises(SimError, match="apply to ROS1 bags"):
-        RawConfig(formats=("mcap",), unindexed=True)  # type: ignore[arg-type]
+        RawConfig(formats=("mcap",), unindexed=True)
 
 
 def test_same_seed_same_bytes_in_one_process_or_in_workers(faulty: Path, tmp_path: Path) -> None:
     """Every frame's randomness is its own: rendering in worker processes writes the same files, faults and all."""
     minutes, seed, scale, fields = RECORDINGS["faulty"]
     config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=seed)
-    again = synth_raw(tmp_path / "w2", config, RawConfig(rig=small_rig(scale), workers=2, **fields), progress=False)  # type: ignore[arg-type]
+    raw = RawConfig(rig=small_rig(scale), workers=2, **fields)
+    again = synth_raw(tmp_path / "w2", config, raw, progress=False)
     assert tree_digest(again / SEQ) == tree_digest(faulty)
 
 

@@ -37,10 +37,12 @@ def test_capsules_match_open3d_on_a_tessellated_capsule() -> None:
     mesh.apply_transform(se3(R, 0.5 * (a + b)))  # trimesh's capsule is centred on the origin along z
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
-        o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32))
+        o3d.core.Tensor.from_numpy(mesh.vertices.astype(np.float32)),
+        o3d.core.Tensor.from_numpy(mesh.faces.astype(np.uint32)),
     )
     rays = camera_rays(CAM).full.reshape(-1, 3)
-    t_o3d = scene.cast_rays(o3d.core.Tensor(np.hstack([np.zeros_like(rays), rays]).astype(np.float32)))["t_hit"].numpy()
+    origins_dirs = np.hstack([np.zeros_like(rays), rays]).astype(np.float32)
+    t_o3d = scene.cast_rays(o3d.core.Tensor.from_numpy(origins_dirs))["t_hit"].numpy()
     t, which = ray_capsule_depth(rays, Capsules(a[None], b[None], np.array([r]), np.array([1])))
     both = np.isfinite(t) & np.isfinite(t_o3d)
     gap = np.abs(t[both] - t_o3d[both])
@@ -67,10 +69,10 @@ def test_rendered_depth_lies_on_the_building() -> None:
     pts = transform_points(T_map_optical, (rays * frame.depth_true_m[..., None])[ok])
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
-        o3d.core.Tensor(np.asarray(building.mesh.vertices, np.float32)),
-        o3d.core.Tensor(np.asarray(building.mesh.faces, np.uint32)),
+        o3d.core.Tensor.from_numpy(np.asarray(building.mesh.vertices, np.float32)),
+        o3d.core.Tensor.from_numpy(np.asarray(building.mesh.faces, np.uint32)),
     )
-    dist = scene.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
+    dist = scene.compute_distance(o3d.core.Tensor.from_numpy(pts.astype(np.float32))).numpy()
     assert ok.mean() > 0.5 and np.quantile(dist, 0.999) < 1e-3
     sensed = frame.depth_mm.astype(float) * 1e-3
     valid = sensed > 0

@@ -9,6 +9,7 @@ from shared_data import MOCAP
 
 from realim.errors import OutputExistsError, SimError
 from realim.format.dataset import open_dataset
+from realim.format.sequence import Sequence
 from realim.format.skeleton import RIGID_BONES, Joint, bone_lengths
 from realim.sim.building import make_building
 from realim.sim.robot import SIM_IM_RIG, RobotParams
@@ -24,7 +25,7 @@ def tree_digest(folder: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def sequences(sim_dataset: Path) -> list:
+def sequences(sim_dataset: Path) -> list[Sequence]:
     return [r.load() for r in open_dataset(sim_dataset).sequences()]
 
 
@@ -41,7 +42,7 @@ def test_other_seed_other_data(tmp_path: Path) -> None:
     assert not np.array_equal(ha, hb)
 
 
-def test_sequences_record_the_rig_profiles_cameras(sequences: list) -> None:
+def test_sequences_record_the_rig_profiles_cameras(sequences: list[Sequence]) -> None:
     cameras = {"rear": SIM_IM_RIG.rear.mounted, "front": SIM_IM_RIG.front.mounted}
     for seq in sequences:
         assert seq.meta.cameras == cameras, seq.meta.id
@@ -49,25 +50,25 @@ def test_sequences_record_the_rig_profiles_cameras(sequences: list) -> None:
         assert seq.meta.source["simulator"]["rig_profile"] == SIM_IM_RIG.name
 
 
-def test_names_are_real_im_like(sequences: list) -> None:
+def test_names_are_real_im_like(sequences: list[Sequence]) -> None:
     assert [s.meta.id for s in sequences] == ["ha_f1_seq1", "ha_f1_seq2", "hb_f2_seq1", "hb_f2_seq2"]
     assert {s.meta.rig for s in sequences} == {"sim-im"}
 
 
-def test_person_never_inside_an_obstacle(sequences: list) -> None:
+def test_person_never_inside_an_obstacle(sequences: list[Sequence]) -> None:
     for seq in sequences:
         root_xy = seq.human.root_map[:, :2]
         assert seq.grid.free[tuple(seq.grid.cell_of(root_xy).T)].all(), seq.meta.id
         assert seq.grid.clearance_at(root_xy).min() >= 0.2, seq.meta.id
 
 
-def test_no_teleports(sequences: list) -> None:
+def test_no_teleports(sequences: list[Sequence]) -> None:
     for seq in sequences:
         step = np.linalg.norm(np.diff(seq.human.root_map[:, :2], axis=0), axis=1)
         assert (step / np.diff(seq.human.t)).max() <= 2.5, seq.meta.id
 
 
-def test_bone_lengths_constant_per_actor(sequences: list) -> None:
+def test_bone_lengths_constant_per_actor(sequences: list[Sequence]) -> None:
     by_actor: dict[str, list[np.ndarray]] = {}
     for seq in sequences:
         by_actor.setdefault(seq.meta.actor, []).append(bone_lengths(seq.human.joints_map.astype(np.float64)))
@@ -78,7 +79,7 @@ def test_bone_lengths_constant_per_actor(sequences: list) -> None:
         assert spread.max() < 1e-3, (actor, dict(zip(RIGID_BONES, spread.round(5), strict=True)))
 
 
-def test_stance_feet_on_the_floor(sequences: list, sim_config: SynthConfig) -> None:
+def test_stance_feet_on_the_floor(sequences: list[Sequence], sim_config: SynthConfig) -> None:
     bodies = actor_pool(sim_config)
     for seq in sequences:
         body = bodies[int(seq.meta.actor.removeprefix("actor")) - 1]
@@ -90,7 +91,7 @@ def test_stance_feet_on_the_floor(sequences: list, sim_config: SynthConfig) -> N
             assert np.abs(j[planted, ankle, 2] - body.ankle_height_m).max() <= 0.03, seq.meta.id
 
 
-def test_robot_never_collides_and_keeps_the_person_in_view(sequences: list) -> None:
+def test_robot_never_collides_and_keeps_the_person_in_view(sequences: list[Sequence]) -> None:
     radius = RobotParams().radius_m  # the footprint simulate_robot drives with
     for seq in sequences:
         xy = seq.robot.T_map_base[:, :2, 3]
@@ -100,7 +101,7 @@ def test_robot_never_collides_and_keeps_the_person_in_view(sequences: list) -> N
         assert sim["robot_lead_m"]["within_1.5_2.5"] >= 0.6, seq.meta.id
 
 
-def test_truth_rate_and_coverage(sequences: list) -> None:
+def test_truth_rate_and_coverage(sequences: list[Sequence]) -> None:
     for seq in sequences:
         dt = np.diff(seq.human.t)
         assert np.allclose(dt, 1 / 30, atol=1e-6) and seq.human.t[-1] - seq.human.t[0] == pytest.approx(29.9667, 1e-3)
@@ -108,7 +109,7 @@ def test_truth_rate_and_coverage(sequences: list) -> None:
         assert np.array_equal(seq.robot.t, seq.human.t)
 
 
-def test_building_grid_is_the_sequence_map(sequences: list, sim_config: SynthConfig) -> None:
+def test_building_grid_is_the_sequence_map(sequences: list[Sequence], sim_config: SynthConfig) -> None:
     spec = building_specs(1, sim_config.seed)[0]
     building = make_building(spec.code, spec.seed, params=spec.params)
     assert np.array_equal(sequences[0].grid.data, building.grid.data)

@@ -33,7 +33,7 @@ def _velocity(walk: Walk) -> np.ndarray:
     return np.diff(walk.root_xy_m, axis=0) * walk.rate_hz
 
 
-def _runs(mask: np.ndarray) -> list[slice]:
+def _runs(mask: np.ndarray) -> list[tuple[slice, ...]]:
     labels, n = ndimage.label(mask)
     return list(ndimage.find_objects(labels)[:n]) if n else []
 
