@@ -74,7 +74,7 @@ def test_synth_raw_writes_a_recording_with_the_rig_and_faults_asked_for(tmp_path
     assert read_sequence(out / SEQ / "truth").meta.cameras == {"rear": rig.rear.mounted, "front": rig.front.mounted}
 
 
-def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch) -> None:
+def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from raw_recordings import small_rig
 
     from realim import demo
