@@ -5,6 +5,8 @@ never imports torch.
 """
 
 import contextlib
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -93,7 +95,8 @@ def start_workers(site_root: Path, count: int, poll_s: float) -> list[subprocess
     procs = []
     for i in range(count):
         log_file = (site_root / "logs" / f"worker-{i}.log").open("ab")
-        cmd = [sys.executable, "-m", "realim", "leaderboard", "worker", str(site_root), "--poll", str(poll_s)]
+        cmd = [sys.executable, "-m", "realim", "leaderboard", "worker", str(site_root), "--poll", str(poll_s),
+               "--parent", str(os.getpid())]  # fmt: skip
         procs.append(subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT))
         log_file.close()
     return procs
@@ -157,6 +160,9 @@ def serve(site: Site, options: ServeOptions, echo: Echo = print) -> None:
     sock = bind(options.host, options.port)
     port = sock.getsockname()[1]
     procs = start_workers(site.root, options.workers, options.poll_s)
+    # uvicorn re-raises SIGTERM after its graceful shutdown; with the default action the process would die
+    # before `finally` stops the workers
+    signal.signal(signal.SIGTERM, lambda _sig, _frame: sys.exit(128 + signal.SIGTERM))
     try:
         config = uvicorn.Config(create_app(site), log_config=log_config(site), access_log=True)
         server = uvicorn.Server(config)

@@ -48,11 +48,13 @@ class WorkerOptions:
         poll_s: wait between looks at an empty queue.
         drain: stop once the queue is empty (for seeding and batch re-scores).
         max_jobs: stop after this many jobs (None: never).
+        parent_pid: stop when this process is gone (the `serve` that started the worker was killed).
     """
 
     poll_s: float = 1.0
     drain: bool = False
     max_jobs: int | None = None
+    parent_pid: int | None = None
 
 
 class _Beat(threading.Thread):
@@ -125,6 +127,9 @@ def run_worker(site: Site, options: WorkerOptions | None = None, echo: Echo = pr
     handled = 0
     try:
         while not stop.is_set() and (options.max_jobs is None or handled < options.max_jobs):
+            if options.parent_pid is not None and os.getppid() != options.parent_pid:
+                echo(f"worker {worker}: its server (pid {options.parent_pid}) is gone; stopping")
+                break
             for sub_id in reap(db, site.config.max_attempts):
                 echo(f"submission {sub_id}: lease expired, back in the queue")
             job = claim(db, worker, site.config.lease_s)

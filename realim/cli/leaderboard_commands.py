@@ -100,7 +100,8 @@ def serve(site_path: Path, host: str, port: int, workers: int) -> None:
 @site_argument
 @click.option("--poll", "poll_s", default=1.0, show_default=True, help="Seconds between looks at an empty queue.")
 @click.option("--drain", is_flag=True, help="Stop once the queue is empty.")
-def worker(site_path: Path, poll_s: float, drain: bool) -> None:
+@click.option("--parent", "parent_pid", type=int, hidden=True, help="Stop when this process is gone (serve's).")
+def worker(site_path: Path, poll_s: float, drain: bool, parent_pid: int | None) -> None:
     """Run one scoring worker (run several for more throughput; SIGTERM stops it cleanly).
 
     \b
@@ -110,7 +111,7 @@ def worker(site_path: Path, poll_s: float, drain: bool) -> None:
     from realim.leaderboard.site import open_site
     from realim.leaderboard.worker import WorkerOptions, run_worker
 
-    run_worker(open_site(site_path), WorkerOptions(poll_s=poll_s, drain=drain), echo=click.echo)
+    run_worker(open_site(site_path), WorkerOptions(poll_s=poll_s, drain=drain, parent_pid=parent_pid), echo=click.echo)
 
 
 @leaderboard.command("upgrade")

@@ -1,4 +1,5 @@
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -91,7 +92,10 @@ def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch: pytest.Mo
     assert first.exit_code == 0, first.output
     assert "valid: schemas, checksums and arrays" in first.output and "2 sequences, 2 buildings" in first.output
     # the two baselines and the shipped reference model, each scored
-    assert first.output.count("path (mm)") == 3 and (tmp_path / "pathnet-gru-score.json").is_file()
+    # ... and a fourth time by the benchmark server, for the file a participant submitted over HTTP
+    assert first.output.count("path (mm)") == 4 and (tmp_path / "pathnet-gru-score.json").is_file()
+    assert re.search(r"rank \d+ on the public board of phase test", first.output)
+    assert f"realim leaderboard serve {tmp_path / 'site'} --port 8000" in first.output
     assert "PathNet+GRU" in (tmp_path / "pathnet-gru-score.json").read_text()
     assert "ha_f1_seq1: joints MPJPE" in first.output
     assert validate_path(tmp_path / "raw-check" / "converted" / "ha_f1_seq1") == []
