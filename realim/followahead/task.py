@@ -66,11 +66,14 @@ class TaskParams:
         dp: the planner's lattice and costs.
         myopic: the myopic controller's filter and gains.
         body: the detection rule and raster of the view figures.
+        episode_s: longest episode: the robot is placed ahead of the person afresh this often, so that one lost
+            person costs the frames until the next start rather than the rest of the sequence, seconds.
     """
 
     dp: DPParams = field(default_factory=DPParams)
     myopic: MyopicParams = field(default_factory=MyopicParams)
     body: BodyParams = field(default_factory=BodyParams)
+    episode_s: float = 20.0
 
 
 @dataclass(frozen=True)
@@ -146,11 +149,24 @@ class Drive:
     figures: FrameFigures
 
 
-def episodes_of(index: WindowIndex, seq: int) -> list[Episode]:
-    """The episodes of a sequence of the index: its runs of consecutive window starts."""
+def episodes_of(index: WindowIndex, seq: int, max_frames: int) -> list[Episode]:
+    """The episodes of a sequence of the index: its runs of consecutive window starts, cut every `max_frames`.
+
+    Raises:
+        ValueError: `max_frames` is under 2.
+    """
+    if max_frames < 2:
+        msg = f"episodes need at least 2 frames, got max_frames={max_frames}"
+        raise ValueError(msg)
     starts = index.starts[seq]
     flat = index.offsets[seq] + np.arange(starts.size)
-    breaks = np.flatnonzero(np.diff(starts) != 1) + 1
+    gaps = np.flatnonzero(np.diff(starts) != 1) + 1
+    run_start = np.concatenate([[0], gaps])
+    run_of = np.repeat(np.arange(run_start.size), np.diff(np.concatenate([run_start, [starts.size]])))
+    # a new episode at every gap and every max_frames frames into a run
+    breaks = (
+        np.flatnonzero(np.diff((np.arange(starts.size) - run_start[run_of]) // max_frames + run_of * starts.size)) + 1
+    )
     now = index.protocol.history - 1
     return [
         Episode(frames=s + now, windows=w)
@@ -380,7 +396,7 @@ def score_followahead(
             raise ProtocolError(msg)
         setup = TaskSetup.make(rig, reader.grid, params, protocol)
         settings = settings or _settings(setup, rig)
-        episodes = episodes_of(index, s)
+        episodes = episodes_of(index, s, max(2, round(params.episode_s * protocol.rate_hz)))
         track = index.tracks[s]
         figs = {c: [drive_episode(setup, c, track, ep, pred.joints).figures for ep in episodes] for c in Controller}
         for c in Controller:

@@ -10,9 +10,10 @@ from click.testing import CliRunner, Result
 
 from realim.benchmark.prediction import write_prediction
 from realim.benchmark.protocol import load_protocol
+from realim.benchmark.windows import WindowIndex
 from realim.cli import cli
 from realim.errors import ProtocolError, SubmissionError
-from realim.followahead.task import score_followahead
+from realim.followahead.task import episodes_of, score_followahead
 from realim.format.dataset import open_dataset
 from realim.io import read_npz, write_npz
 from realim.models.baselines import predict_baseline
@@ -132,3 +133,12 @@ def test_a_protocol_that_is_not_stride_1_and_an_existing_output_are_refused(
 def test_a_prediction_for_another_set_is_refused(sim_dataset: Path, files: dict[str, Path]) -> None:
     with pytest.raises(SubmissionError, match=r"metadata\.set is 'test', scoring set 'val'"):
         score_followahead(files["cv"], open_dataset(sim_dataset), "default", "val", PROTOCOL)
+
+
+def test_episodes_break_at_gaps_and_every_max_frames() -> None:
+    starts = np.array([0, 1, 2, 3, 4, 5, 6, 10, 11, 12, 13, 14])  # a gap after window 6
+    index = WindowIndex(PROTOCOL, ("s",), (), (starts,), np.array([0, starts.size]))
+    episodes = episodes_of(index, 0, 3)
+    now = PROTOCOL.history - 1  # an episode acts at each window's last history frame
+    assert [list(e.frames - now) for e in episodes] == [[0, 1, 2], [3, 4, 5], [6], [10, 11, 12], [13, 14]]
+    assert [list(e.windows) for e in episodes] == [[0, 1, 2], [3, 4, 5], [6], [7, 8, 9], [10, 11]]
