@@ -25,6 +25,7 @@ from realim.leaderboard.queue import queue_status
 from realim.leaderboard.web import SESSION_COOKIE, Context, context, may_see_subset, optional_caller
 
 __all__ = [
+    "PAGE_ROWS",
     "Ctx",
     "admin_page",
     "board_page",
@@ -42,6 +43,7 @@ __all__ = [
 ]
 
 router = APIRouter(include_in_schema=False)
+PAGE_ROWS = 100  # board rows per page; the JSON and CSV boards hold every row
 templates = Jinja2Templates(directory=Path(__file__).parent / "templates")
 Ctx = Annotated[Context, Depends(context)]
 
@@ -98,7 +100,7 @@ async def index(request: Request, ctx: Ctx) -> HTMLResponse:
 
 @router.get("/phases/{phase}", response_class=HTMLResponse)
 async def board_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Subset.PUBLIC, sort: str | None = None,
-                     order: str = "asc") -> HTMLResponse:  # fmt: skip
+                     order: str = "asc", page: int = 1) -> HTMLResponse:  # fmt: skip
     """A phase's board: two-row header, primary column highlighted, sortable through the URL."""
     caller = await _caller(request)
 
@@ -120,8 +122,13 @@ async def board_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Su
         links = {c.key: "?" + urlencode({"subset": subset.value, "sort": c.key,
                                          "order": "desc" if sort == c.key and order == "asc" else "asc"})
                  for c in cols}  # fmt: skip
-        return _render(request, ctx, "board.html", phase=p, subset=subset.value, rows=rows, columns=cols,
-                       groups=groups, primary=primary_column(p.protocol), sort=sort, order=order, sort_links=links,
+        pages = max(1, -(-len(rows) // PAGE_ROWS))
+        at = min(max(1, page), pages)
+        here = {"subset": subset.value, **({"sort": sort, "order": order} if sort else {})}
+        nav = {n: "?" + urlencode({**here, "page": n}) for n in (at - 1, at + 1) if 1 <= n <= pages}
+        return _render(request, ctx, "board.html", phase=p, subset=subset.value, columns=cols, groups=groups,
+                       rows=rows[(at - 1) * PAGE_ROWS : at * PAGE_ROWS], total=len(rows), page=at, pages=pages,
+                       nav=nav, primary=primary_column(p.protocol), sort=sort, order=order, sort_links=links,
                        subsets=[s.value for s in Subset])  # fmt: skip
 
     return await _page(request, ctx, build)

@@ -82,7 +82,8 @@ def init(site_path: Path, dataset_path: Path | None, config_path: Path | None, d
 @click.option("--host", default="127.0.0.1", show_default=True, help="Interface to listen on.")
 @click.option("--port", default=8000, show_default=True, help="Port to listen on (0: any free one).")
 @click.option("--workers", default=1, show_default=True, help="Scoring worker processes to run beside it (0: none).")
-def serve(site_path: Path, host: str, port: int, workers: int) -> None:
+@click.option("--poll", "poll_s", default=1.0, show_default=True, help="The workers' wait on an empty queue, s.")
+def serve(site_path: Path, host: str, port: int, workers: int, poll_s: float) -> None:
     """Serve the API and the pages, with scoring workers in processes of their own.
 
     \b
@@ -93,7 +94,7 @@ def serve(site_path: Path, host: str, port: int, workers: int) -> None:
     from realim.leaderboard.server import serve as run
     from realim.leaderboard.site import open_site
 
-    run(open_site(site_path), ServeOptions(host=host, port=port, workers=workers), echo=click.echo)
+    run(open_site(site_path), ServeOptions(host=host, port=port, workers=workers, poll_s=poll_s), echo=click.echo)
 
 
 @leaderboard.command("worker")
