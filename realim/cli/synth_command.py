@@ -1,11 +1,16 @@
 """Commands that run the simulator: synth, and demo (the README's main job)."""
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from realim.cli.options import existing_path, new_path
+
+if TYPE_CHECKING:
+    from realim.sim.synth import SynthConfig
 
 # The names of realim.sim.rosout's BagFormat and Compression, spelled out so that `realim` starts without
 # importing the simulator's ROS stack (tests/cli/test_synth_command.py checks they agree).
@@ -29,39 +34,52 @@ def synth() -> None:
 
 
 def _world_options(*, buildings: int, sequences: int) -> Callable[[Callable[..., None]], Callable[..., None]]:
-    """The options of what to simulate, shared by both subcommands (their defaults differ)."""
+    """The options of what to simulate, shared by both subcommands (their defaults differ): the command receives
+    them as one `config: SynthConfig` (checked when the command runs, so a bad value is one line and exit 2)."""
 
     def decorate(f: Callable[..., None]) -> Callable[..., None]:
-        for option in reversed(
-            (
-                click.option(
-                    "--buildings",
-                    default=buildings,
-                    show_default=True,
-                    help="Buildings (the first five are the defaults ha..he, then seeded extras).",
-                ),
-                click.option("--sequences", default=sequences, show_default=True, help="Sequences per building."),
-                click.option("--minutes", default=4.0, show_default=True, help="Length of each sequence, minutes."),
-                click.option(
-                    "--actors", default=4, show_default=True, help="Actors in the pool; sequences cycle through them."
-                ),
-                click.option(
-                    "--seed", default=0, show_default=True, help="Master seed; the same seed, the same bytes."
-                ),
-                click.option(
-                    "--rate", "rate_hz", default=30.0, show_default=True, help="Rate of the truth tracks, Hz."
-                ),
-                click.option(
-                    "--rig",
-                    default="jiang2024",
-                    show_default=True,
-                    help="Rig profile whose cameras the robot carries (name or .yaml path).",
-                ),
-                click.option("--quiet", is_flag=True, help="No progress bar."),
+        @functools.wraps(f)
+        def command(
+            *, buildings: int, sequences: int, minutes: float, actors: int, seed: int, rate_hz: float, **rest: Any
+        ) -> None:
+            from realim.sim.synth import SynthConfig
+
+            config = SynthConfig(
+                buildings=buildings,
+                sequences_per_building=sequences,
+                minutes=minutes,
+                seed=seed,
+                actors=actors,
+                rate_hz=rate_hz,
+                motion_dir=rest.pop("motion_dir", None),
             )
-        ):
-            f = option(f)
-        return f
+            f(config=config, **rest)
+
+        options = (
+            click.option(
+                "--buildings",
+                default=buildings,
+                show_default=True,
+                help="Buildings (the first five are the defaults ha..he, then seeded extras).",
+            ),
+            click.option("--sequences", default=sequences, show_default=True, help="Sequences per building."),
+            click.option("--minutes", default=4.0, show_default=True, help="Length of each sequence, minutes."),
+            click.option(
+                "--actors", default=4, show_default=True, help="Actors in the pool; sequences cycle through them."
+            ),
+            click.option("--seed", default=0, show_default=True, help="Master seed; the same seed, the same bytes."),
+            click.option("--rate", "rate_hz", default=30.0, show_default=True, help="Rate of the truth tracks, Hz."),
+            click.option(
+                "--rig",
+                default="jiang2024",
+                show_default=True,
+                help="Rig profile whose cameras the robot carries (name or .yaml path).",
+            ),
+            click.option("--quiet", is_flag=True, help="No progress bar."),
+        )
+        for option in reversed(options):
+            command = option(command)
+        return command
 
     return decorate
 
@@ -75,18 +93,7 @@ def _world_options(*, buildings: int, sequences: int) -> Callable[[Callable[...,
     type=existing_path,
     help="Folder of BVH motion capture to retarget instead of the procedural gait.",
 )
-def synth_canonical_command(
-    out: Path,
-    buildings: int,
-    sequences: int,
-    minutes: float,
-    actors: int,
-    seed: int,
-    rate_hz: float,
-    rig: str,
-    quiet: bool,
-    motion_dir: Path | None,
-) -> None:
+def synth_canonical_command(out: Path, config: "SynthConfig", rig: str, quiet: bool) -> None:
     """Write a canonical ground-truth dataset to OUT.
 
     OUT is never overwritten. One sequence per walk (person skeleton, robot poses, cloud, map, the rig's
@@ -97,19 +104,11 @@ def synth_canonical_command(
         realim synth canonical sim-im --buildings 5 --sequences 2 --minutes 4 --seed 0
     """
     from realim.raw.rig import load_rig
-    from realim.sim.synth import SynthConfig, synth_canonical
+    from realim.sim.synth import synth_canonical
 
-    config = SynthConfig(
-        buildings=buildings,
-        sequences_per_building=sequences,
-        minutes=minutes,
-        seed=seed,
-        actors=actors,
-        rate_hz=rate_hz,
-        motion_dir=motion_dir,
-    )
     synth_canonical(out, config, rig=load_rig(rig), progress=not quiet)
-    click.echo(f"wrote {out}: {buildings * sequences} sequences in {buildings} buildings")
+    count = config.buildings * config.sequences_per_building
+    click.echo(f"wrote {out}: {count} sequences in {config.buildings} buildings")
 
 
 @synth.command("raw")
@@ -152,12 +151,7 @@ def synth_canonical_command(
 @click.option("--jobs", default=1, show_default=True, help="Processes rendering frames.")
 def synth_raw_command(
     out: Path,
-    buildings: int,
-    sequences: int,
-    minutes: float,
-    actors: int,
-    seed: int,
-    rate_hz: float,
+    config: "SynthConfig",
     rig: str,
     quiet: bool,
     formats: str,
@@ -189,16 +183,7 @@ def synth_raw_command(
     from realim.sim.keypoints import KeypointModel
     from realim.sim.recording import RawConfig, parse_formats, synth_raw
     from realim.sim.rosout import Compression
-    from realim.sim.synth import SynthConfig
 
-    config = SynthConfig(
-        buildings=buildings,
-        sequences_per_building=sequences,
-        minutes=minutes,
-        seed=seed,
-        actors=actors,
-        rate_hz=rate_hz,
-    )
     raw_config = RawConfig(
         rig=load_rig(rig),
         formats=parse_formats(formats),
@@ -216,7 +201,8 @@ def synth_raw_command(
         workers=jobs,
     )
     synth_raw(out, config, raw_config, progress=not quiet)
-    click.echo(f"wrote {out}: {buildings * sequences} raw recordings in {buildings} buildings")
+    count = config.buildings * config.sequences_per_building
+    click.echo(f"wrote {out}: {count} raw recordings in {config.buildings} buildings")
 
 
 @click.command()
