@@ -35,7 +35,7 @@ from tqdm import tqdm
 from realim.errors import SimError
 from realim.format.sequence import Sequence, write_sequence
 from realim.io import atomic_dir, write_json
-from realim.raw.rig import RigProfile, load_rig
+from realim.raw.rig import RigProfile
 from realim.raw.rosmsgs import RosVersion
 from realim.raw.rtabmap.grid import GridParams
 from realim.sim.actor import ActorBody
@@ -49,6 +49,7 @@ from realim.sim.manifest import RECORDING_FILE, Faults, RecordedFile, RecordingM
 from realim.sim.messages import MessageMaker, recorded_topics
 from realim.sim.prefetch import Prefetcher
 from realim.sim.realsense import T_base_imu
+from realim.sim.robot import SIM_IM_RIG
 from realim.sim.rosout import BagFormat, Compression, MessageFactory, Sink, Topic, open_sinks
 from realim.sim.schedule import make_schedule
 from realim.sim.slam import SlamRun, simulate_slam
@@ -64,7 +65,7 @@ class RawConfig:
     """How `realim synth raw` records.
 
     Attributes:
-        rig: the rig profile (topics, rates, cameras); default realim/raw/rigs/jiang2024.yaml.
+        rig: the rig profile (topics, rates, cameras); default Sim-IM's, realim/raw/rigs/jiang2024.yaml.
         formats: containers to write the same messages into.
         compression: ROS1 chunk compression.
         split_mb: split the ROS1 bag every this many MB of messages (0: one bag).
@@ -82,7 +83,7 @@ class RawConfig:
         workers: processes rendering frames ahead (1: render in this process).
     """
 
-    rig: RigProfile = field(default_factory=load_rig)
+    rig: RigProfile = SIM_IM_RIG
     formats: tuple[BagFormat, ...] = (BagFormat.ROS1,)
     compression: Compression = Compression.NONE
     split_mb: float = 0.0
