@@ -146,6 +146,7 @@ def main() -> None:
                 _end_to_end(client, files[-1])  # warm-up: the worker loads the phase's truth once
                 e2e = [_end_to_end(client, f) for f in files[: args.uploads]]
                 windows = client.get("/api/v1/phases/bench").json()
+                idle = _get_times(client, "/api/v1/phases/bench/board", args.reads)
                 worker = [sys.executable, "-m", "realim", "leaderboard", "worker", str(site.root), "--poll", "0.2"]
                 extra = subprocess.Popen(worker, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                 time.sleep(3.0)  # the second worker starts and loads the truth
@@ -159,6 +160,7 @@ def main() -> None:
                 extra.terminate()
                 extra.wait(timeout=60)
                 _fill(site, args.rows)
+                first_html = _get_times(client, "/phases/bench", 1)[0]  # rebuilds the board (its rows changed)
                 rows = len(client.get("/api/v1/phases/bench/board").json()["rows"])
                 big_json = _get_times(client, "/api/v1/phases/bench/board", 10)
                 big_html = _get_times(client, "/phases/bench", 10)
@@ -168,14 +170,17 @@ def main() -> None:
           f"{len(files)} files of 2,342 windows expected")  # fmt: skip
     print(f"upload -> scored, one worker, SQLite: median {statistics.median(e2e):.2f} s "
           f"(min {min(e2e):.2f}, max {max(e2e):.2f}, {len(e2e)} uploads)   (budget median 3 s)")  # fmt: skip
+    print(f"board of {len(e2e) + 1} submissions, no scoring: JSON p50 {statistics.median(idle) * 1e3:.1f} ms, "
+          f"p95 {_p95(idle) * 1e3:.1f} ms ({len(idle)} GETs)")  # fmt: skip
     print(f"board while two workers score (queue {busy['queued']} queued / {busy['running']} running at the start, "
           f"{after['queued']} / {after['running']} at the end):")  # fmt: skip
     print(f"  JSON board: p50 {statistics.median(json_board) * 1e3:.1f} ms, p95 {_p95(json_board) * 1e3:.1f} ms "
           f"({len(json_board)} GETs)   (budget p95 50 ms)")  # fmt: skip
     print(f"  HTML board: p50 {statistics.median(html_board) * 1e3:.1f} ms, p95 {_p95(html_board) * 1e3:.1f} ms "
           f"({len(html_board)} GETs)")  # fmt: skip
-    print(f"board of {rows} submissions: JSON median {statistics.median(big_json) * 1e3:.0f} ms, HTML page median "
-          f"{statistics.median(big_html) * 1e3:.0f} ms   (budget 100 ms)")  # fmt: skip
+    print(f"board of {rows} submissions: HTML page (100 rows) median {statistics.median(big_html) * 1e3:.0f} ms "
+          f"(budget 100 ms), first read after the rows changed {first_html * 1e3:.0f} ms; JSON of every row median "
+          f"{statistics.median(big_json) * 1e3:.0f} ms")  # fmt: skip
 
 
 if __name__ == "__main__":

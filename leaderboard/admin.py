@@ -90,7 +90,7 @@ def revoke(db: Database, token_id: str) -> None:
         SiteError: no such token.
     """
     try:
-        with db.session() as session:
+        with db.write_session() as session:  # read, then write: hold the write lock from the start
             revoke_token(session, token_id)
     except AuthError as err:
         raise SiteError(str(err)) from err
@@ -128,7 +128,7 @@ def set_hidden(db: Database, submission_id: int, hidden: bool) -> None:
     Raises:
         SiteError: no such submission.
     """
-    with db.session() as session:
+    with db.write_session() as session:
         _submission(session, submission_id).hidden = hidden
 
 
@@ -166,7 +166,7 @@ def set_phase_dates(db: Database, phase_name: str, *, opens: dt.datetime | None 
     Raises:
         SiteError: no such phase, or the dates would close it before it opens.
     """
-    with db.session() as session:
+    with db.write_session() as session:
         phase = phase_by_name(session, phase_name)
         if opens is not None:
             phase.opens_at = opens

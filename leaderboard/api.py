@@ -117,7 +117,7 @@ def _board(ctx: Context, phase: str, subset: Subset, sort: str | None, order: st
     may_see_subset(p, subset, caller)
     with ctx.db.session() as session:
         try:
-            rows = board_rows(session, p, subset, sort=sort, descending=order == "desc")
+            rows = board_rows(session, p, subset, sort=sort, descending=order == "desc", cache=ctx.boards)
         except KeyError as err:
             keys = ", ".join(c.key for c in columns(p.protocol))
             raise Refused(HTTPStatus.UNPROCESSABLE_ENTITY, f"no column '{sort}' to sort by (columns: {keys})") from err
@@ -129,18 +129,19 @@ SortQ = Annotated[str | None, Query(description="column key to order by, e.g. po
 OrderQ = Annotated[str, Query(pattern="^(asc|desc)$")]
 
 
-@router.get("/phases/{phase}/board", summary="A board as JSON")
+@router.get("/phases/{phase}/board", summary="A board as JSON", response_class=JSONResponse)
 def board_json(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ = Subset.PUBLIC, sort: SortQ = None,
-               order: OrderQ = "asc") -> dict[str, Any]:  # fmt: skip
+               order: OrderQ = "asc") -> JSONResponse:  # fmt: skip
     """Ranked rows of a phase's board; every figure is an error in mm (collision: a rate), lower is better."""
     p, rows = _board(ctx, phase, subset, sort, order, caller)
     cols = columns(p.protocol)
-    return {
+    body = {
         "phase": p.name, "subset": subset.value, "protocol": p.protocol, "lower_is_better": True,
         "primary_column": primary_column(p.protocol).key,
         "columns": [{"key": c.key, "group": c.group, "label": c.label} for c in cols],
         "rows": [r.as_json() for r in rows],
     }  # fmt: skip
+    return JSONResponse(body)  # already plain JSON: skip the response model's per-row validation
 
 
 @router.get("/phases/{phase}/board.csv", summary="A board as CSV", response_class=PlainTextResponse)

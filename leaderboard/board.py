@@ -8,18 +8,19 @@ the submission time; the order shown may follow another column.
 import csv
 import datetime as dt
 import io
+import threading
 from dataclasses import dataclass
 from enum import StrEnum, unique
 from functools import cache
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
 from realim.benchmark.protocol import load_protocol
 from realim.leaderboard.models import Phase, Result, Submission, Team
 
-__all__ = ["Column", "Row", "Subset", "board_csv", "board_rows", "columns", "primary_column"]
+__all__ = ["BoardCache", "Column", "Row", "Subset", "board_csv", "board_rows", "columns", "primary_column"]
 
 
 @unique
@@ -104,24 +105,18 @@ def _order(rows: list[Row], key: str, descending: bool) -> list[Row]:
     return present + sorted(missing, key=lambda r: r.rank)
 
 
-def board_rows(
-    session: Session, phase: Phase, subset: Subset, *, sort: str | None = None, descending: bool = False
-) -> list[Row]:
-    """The board of a phase.
+def _version(session: Session, phase: Phase) -> tuple[Any, ...]:
+    """What changes whenever a phase's board does (a new result, which always has the highest id; a hidden
+    flag), in one indexed query."""
+    hidden = func.sum(case((Submission.hidden.is_(True), 1), else_=0))
+    return tuple(session.execute(
+        select(func.count(Submission.result_id), func.max(Submission.result_id), hidden)
+        .where(Submission.phase_id == phase.id)
+    ).one())  # fmt: skip
 
-    Args:
-        session: a database session.
-        phase: the phase.
-        subset: which half's figures.
-        sort: a column key to order by (default: the rank).
-        descending: reverse that column's order (missing values stay last).
 
-    Raises:
-        KeyError: `sort` names no column.
-    """
+def _ranked(session: Session, phase: Phase, subset: Subset) -> list[Row]:
     cols = columns(phase.protocol)
-    if sort is not None and sort not in {c.key for c in cols}:
-        raise KeyError(sort)
     query = (
         select(Submission.id, Team.name, Submission.method, Submission.kind, Submission.parameters,
                Submission.uses_map, Submission.external_data, Submission.created_at, Result.summary)
@@ -137,9 +132,57 @@ def board_rows(
             continue
         raw.append((sid, team, method, kind, params, uses_map, external, created, _values(part, cols)))
     raw.sort(key=lambda r: (r[8][primary] is None, r[8][primary] or 0.0, r[7], r[0]))
-    rows = [Row(rank=i + 1, submission_id=r[0], team=r[1], method=r[2], kind=r[3], parameters=r[4], uses_map=r[5],
+    return [Row(rank=i + 1, submission_id=r[0], team=r[1], method=r[2], kind=r[3], parameters=r[4], uses_map=r[5],
                 external_data=r[6], created_at=r[7], values=r[8]) for i, r in enumerate(raw)]  # fmt: skip
-    return rows if sort is None else _order(rows, sort, descending)
+
+
+class BoardCache:
+    """Each board's ranked rows, rebuilt only when its phase changed (checked with one query per read), so a
+    board of 10,000 submissions is read from memory between scorings. Safe across threads."""
+
+    def __init__(self) -> None:
+        self._boards: dict[tuple[int, Subset], tuple[tuple[Any, ...], list[Row]]] = {}
+        self._lock = threading.Lock()
+
+    def rows(self, session: Session, phase: Phase, subset: Subset) -> list[Row]:
+        """The board's rows in rank order (a shared list: do not change it)."""
+        version = _version(session, phase)
+        with self._lock:
+            cached = self._boards.get((phase.id, subset))
+        if cached is not None and cached[0] == version:
+            return cached[1]
+        rows = _ranked(session, phase, subset)
+        with self._lock:
+            self._boards[phase.id, subset] = (version, rows)
+        return rows
+
+
+def board_rows(
+    session: Session,
+    phase: Phase,
+    subset: Subset,
+    *,
+    sort: str | None = None,
+    descending: bool = False,
+    cache: BoardCache | None = None,
+) -> list[Row]:
+    """The board of a phase.
+
+    Args:
+        session: a database session.
+        phase: the phase.
+        subset: which half's figures.
+        sort: a column key to order by (default: the rank).
+        descending: reverse that column's order (missing values stay last).
+        cache: reuse the rows of an unchanged board.
+
+    Raises:
+        KeyError: `sort` names no column.
+    """
+    if sort is not None and sort not in {c.key for c in columns(phase.protocol)}:
+        raise KeyError(sort)
+    rows = cache.rows(session, phase, subset) if cache is not None else _ranked(session, phase, subset)
+    return list(rows) if sort is None else _order(rows, sort, descending)
 
 
 def board_csv(rows: list[Row], cols: tuple[Column, ...]) -> str:

@@ -110,7 +110,7 @@ async def board_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Su
         cols = columns(p.protocol)
         with ctx.db.session() as session:
             try:
-                rows = board_rows(session, p, subset, sort=sort, descending=order == "desc")
+                rows = board_rows(session, p, subset, sort=sort, descending=order == "desc", cache=ctx.boards)
             except KeyError as err:
                 raise Refused(HTTPStatus.UNPROCESSABLE_ENTITY, f"no column '{sort}' to sort by") from err
         groups: list[tuple[str, int]] = []

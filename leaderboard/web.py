@@ -15,7 +15,7 @@ from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 
 from realim.leaderboard.auth import AuthError, Caller, SlowDown, verify_cookie, verify_token
-from realim.leaderboard.board import Subset
+from realim.leaderboard.board import BoardCache, Subset
 from realim.leaderboard.db import Database
 from realim.leaderboard.intake import Refused
 from realim.leaderboard.models import Phase, State, Submission, Team, utcnow
@@ -49,6 +49,7 @@ class Context:
     store: Store
     scorer: Scorer
     slowdown: SlowDown = field(default_factory=SlowDown)
+    boards: BoardCache = field(default_factory=BoardCache)
 
     def phase(self, name: str) -> Phase:
         """A phase by name.

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import Live
+from live_site import Live
 from matplotlib.image import imread
 
 from realim.benchmark.hidden import hidden_truth
@@ -53,7 +53,16 @@ def test_the_board_renders_in_headless_chromium(live: Live, tmp_path: Path) -> N
 
 
 def test_sorting_by_any_column_keeps_missing_values_last(live: Live) -> None:
+    with live.client(live.team_b) as c:  # a path-only file: its pose figures are missing, never zero
+        r = c.post("/api/v1/phases/open/submissions", content=live.path_only("cv").read_bytes())
+        assert r.status_code == 202, r.text
+        sid = r.json()["submission"]
+    live.wait_idle()
     with live.client() as c:
+        rows = c.get("/api/v1/phases/open/board").json()["rows"]
+        mine = next(r for r in rows if r["submission"] == sid)
+        assert mine["values"]["pose_mm.1.0s"] is None and mine["values"]["path_mm.mean3s"] is not None
+        assert "—" in c.get("/phases/open").text
         for order in ("asc", "desc"):
             rows = c.get("/api/v1/phases/open/board", params={"sort": "pose_mm.1.0s", "order": order}).json()["rows"]
             values = [r["values"]["pose_mm.1.0s"] for r in rows]

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import Live
+from live_site import Live
 from sqlalchemy import func, select
 
 from realim.benchmark.hidden import Half, score_halves
@@ -264,11 +264,13 @@ def test_the_csv_board_equals_the_stored_scores(live: Live) -> None:
             cells = dict(zip(head, line.split(","), strict=True))
             sub = session.get_one(Submission, int(cells["submission"]))
             stored = session.get_one(Result, sub.result_id).public
-            assert float(cells["path_mm.mean3s"]) == stored["path_mm"]["mean3s"]
-            assert float(cells["path_mm.0.5s"]) == stored["path_mm"]["0.5s"]
-            assert float(cells["pose_mm.3.0s"]) == stored["pose_mm"]["3.0s"]
-            assert float(cells["final_displacement_mm"]) == stored["final_displacement_mm"]
-            assert float(cells["collision_rate"]) == stored["collision_rate"]["prediction"]
+            for key in head[9:]:  # every figure column: "path_mm.0.5s", ..., "final_displacement_mm", ...
+                group, _, label = key.partition(".")
+                value = stored[group][label] if label and stored[group] else stored[group]
+                if group == "collision_rate":
+                    value = stored["collision_rate"]["prediction"]
+                assert cells[key] == ("" if value is None else repr(value)), key
+                assert value is None or float(cells[key]) == value
     db.dispose()
     ranks = [int(line.split(",")[0]) for line in lines[1:]]
     assert ranks == list(range(1, len(ranks) + 1))
