@@ -19,4 +19,7 @@ ln -s "$PWD/schemas" "$tree/realim/schemas"
 ln -s "$PWD/tests" "$tree/tests"
 ln -s "$PWD/benchmarks" "$tree/benchmarks"
 cp pyproject.toml "$tree/"
-(cd "$tree" && "$OLDPWD/.venv/bin/mypy" --config-file pyproject.toml -p realim -p benchmarks "${@}" tests)
+mypy="$PWD/.venv/bin/mypy"
+(cd "$tree" && "$mypy" --config-file pyproject.toml -p realim -p benchmarks)
+# the tests are no package: they import their shared helpers (shared_data, raw_recordings) as top-level modules
+(cd "$tree/tests" && MYPYPATH="$tree" "$mypy" --config-file ../pyproject.toml --explicit-package-bases .)
