@@ -14,7 +14,9 @@ from realim.cli.protocol_commands import dataset_option, protocol_option, set_op
 @split_option
 @set_option
 @protocol_option
-@click.option("--rig", default="jiang2024", show_default=True, help="Rig profile (name or .yaml): base and rear camera.")
+@click.option(
+    "--rig", default="jiang2024", show_default=True, help="Rig profile (name or .yaml): base and rear camera."
+)
 @click.option("--json", "json_out", type=new_path, help="Also write the record as JSON (never overwritten).")
 def followahead(
     prediction: Path, dataset_path: Path, split: str, set_name: str, protocol: str, rig: str, json_out: Path | None

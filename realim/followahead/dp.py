@@ -57,6 +57,9 @@ class DPParams:
         person_height_m: the height that sets the head-to-foot distance.
         sight_range_m: farther than this the person counts as lost (the rear D435's depth range), metres.
         sight_stride: walls are checked from every this many lattice cells (each cell takes its block's answer).
+        wall_margin_m: room a lattice state keeps beyond the footprint check's, metres: the lattice checks its moves
+            at lattice points only, so a state that just passes the check could have blocked points on the way
+            (the robot's safety layer would then stop it where the planner keeps asking for the same move).
     """
 
     cell_m: float = 0.2
@@ -70,6 +73,7 @@ class DPParams:
     person_height_m: float = 1.75
     sight_range_m: float = 6.0
     sight_stride: int = 2
+    wall_margin_m: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -282,7 +286,7 @@ def plan_dp(
     """
     p = lattice.params
     centre = np.asarray(pose[:2], dtype=np.float64)
-    clear = free.clear(centre + lattice.offsets_m)
+    clear = free.clear(centre + lattice.offsets_m, extra_m=p.wall_margin_m)
     blocked = _blocked_moves(lattice, clear)
     costs = stage_costs(lattice, centre, person_xy_m, person_yaw_rad, sight_masks(lattice, view, centre, person_xy_m))
     costs += np.where(clear, np.float32(0.0), np.float32(p.collision_cost))[None, None]

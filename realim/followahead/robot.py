@@ -94,9 +94,10 @@ class FreeSpace:
     grid: OccupancyGrid
     radius_m: float
 
-    def clear(self, xy_m: NDArrayFloat) -> NDArrayBool:
-        """(...,) True where a footprint centred at (..., 2) points in `map` (metres) touches no blocked cell."""
-        return np.asarray(self.grid.clearance_at(xy_m) >= self.radius_m + self.grid.resolution_m)
+    def clear(self, xy_m: NDArrayFloat, *, extra_m: float = 0.0) -> NDArrayBool:
+        """(...,) True where a footprint centred at (..., 2) points in `map` (metres) touches no blocked cell,
+        with `extra_m` more room (the planner keeps some, so that its moves between lattice points are clear too)."""
+        return np.asarray(self.grid.clearance_at(xy_m) >= self.radius_m + self.grid.resolution_m + extra_m)
 
 
 def safe_step(
