@@ -129,10 +129,16 @@ def test_a_reach_up_the_flow_is_caught(tmp_path: Path) -> None:
 
 def declared_all(path: Path) -> list[str] | None:
     for node in ast.parse(path.read_text(encoding="utf-8")).body:
-        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
-            value = ast.literal_eval(node.value)
-            assert isinstance(value, list | tuple)
-            return [str(v) for v in value]
+        if isinstance(node, ast.Assign):
+            targets, value = node.targets, node.value
+        elif isinstance(node, ast.AnnAssign) and node.value is not None:
+            targets, value = [node.target], node.value
+        else:
+            continue
+        if any(isinstance(target, ast.Name) and target.id == "__all__" for target in targets):
+            names = ast.literal_eval(value)
+            assert isinstance(names, list | tuple)
+            return [str(v) for v in names]
     return None
 
 
