@@ -24,9 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from realim.converters.convert import find_recording
-
 from benchmarks.common import ProcessRun, drop_page_cache, median_time, run_process
+from realim.converters.convert import find_recording
 from realim.raw.bags import Recording
 from realim.roundtrip import compare_folders
 from realim.sim.recording import RawConfig, synth_raw
