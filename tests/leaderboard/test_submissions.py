@@ -1,5 +1,6 @@
 """Submitting to a live server: scored with `realim score`'s figures, every refusal, halves, limits, idempotency."""
 
+import importlib.util
 import io
 import json
 import re
@@ -113,10 +114,11 @@ def test_the_hosted_baselines_and_reference_are_on_every_board_badged(live: Live
             hosted = {r["method"]: r["kind"] for r in rows if r["team"] == "realim (hosted)"}
             assert {hosted["zero"], hosted["cv"], hosted["kalman"]} == {"baseline"}
             reference = [m for m, k in hosted.items() if k == "reference"]
-            assert reference and "PathNet" in reference[0]
+            if importlib.util.find_spec("torch") is not None:  # seeding skips the reference model without torch
+                assert reference and "PathNet" in reference[0]
         html = c.get("/phases/open").text
     assert '<span class="badge baseline">baseline</span>' in html
-    assert '<span class="badge reference">reference</span>' in html
+    assert '<span class="badge reference">reference</span>' in html or importlib.util.find_spec("torch") is None
 
 
 def _zip(members: dict[str, bytes]) -> bytes:
