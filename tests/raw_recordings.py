@@ -6,6 +6,7 @@ a test is about logic or accuracy rather than format fidelity; tests of the defa
 profile, not a recording.
 """
 
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Final
 
@@ -14,6 +15,7 @@ import pytest
 from realim.raw.rig import RigProfile, load_rig, scaled_rig
 from realim.sim.keypoints import NOISE_FREE, KeypointModel
 from realim.sim.recording import RawConfig, synth_raw
+from realim.sim.rosout import BagFormat, Compression
 from realim.sim.synth import SynthConfig
 
 RIG_SCALE: Final = 0.25
@@ -28,48 +30,72 @@ def small_rig(scale: float = RIG_SCALE) -> RigProfile:
     return scaled_rig(load_rig(), scale)
 
 
-# name -> (minutes, seed, rig scale, RawConfig fields)
-RECORDINGS: Final[dict[str, tuple[float, int, float, dict[str, object]]]] = {
+@dataclass(frozen=True)
+class Recipe:
+    """How one of RECORDINGS is made.
+
+    Attributes:
+        minutes: length of the simulated sequence, minutes.
+        seed: the simulation's seed.
+        rig_scale: resolution of the rig the recording is made with, relative to the default rig.
+        raw: the recorder's options; its rig is replaced by the scaled rig.
+    """
+
+    minutes: float
+    seed: int
+    rig_scale: float
+    raw: RawConfig = field(default_factory=RawConfig)
+
+    def configs(self) -> tuple[SynthConfig, RawConfig]:
+        """The simulation's and the recorder's settings, the recorder on the scaled rig."""
+        synth = SynthConfig(buildings=1, sequences_per_building=1, minutes=self.minutes, seed=self.seed)
+        return synth, replace(self.raw, rig=small_rig(self.rig_scale))
+
+
+RECORDINGS: Final[dict[str, Recipe]] = {
     # every container, default detector noise: format and reader tests
-    "formats": (0.1, 3, RIG_SCALE, {"formats": ("ros1", "ros2-sqlite3", "ros2-mcap", "mcap")}),
+    "formats": Recipe(
+        0.1,
+        3,
+        RIG_SCALE,
+        RawConfig(formats=(BagFormat.ROS1, BagFormat.ROS2_SQLITE3, BagFormat.ROS2_MCAP, BagFormat.MCAP)),
+    ),
     # every fault at once: dropped frames, clock offset and drift, LZ4 split bags with an unfinished last part,
     # RVL depth, rtabmap killed before its clean shutdown
-    "faulty": (
+    "faulty": Recipe(
         0.1,
         4,
         RIG_SCALE,
-        {
-            "compression": "lz4",
-            "split_mb": 2.0,
-            "unindexed": True,
-            "drop_rate": 0.05,
-            "clock_offset_ms": 40.0,
-            "clock_drift_ppm": 100.0,
-            "rvl": True,
-            "unclean_shutdown": True,
-        },
+        RawConfig(
+            compression=Compression.LZ4,
+            split_mb=2.0,
+            unindexed=True,
+            drop_rate=0.05,
+            clock_offset_ms=40.0,
+            clock_drift_ppm=100.0,
+            rvl=True,
+            unclean_shutdown=True,
+        ),
     ),
-    "bz2": (0.1, 5, RIG_SCALE, {"compression": "bz2"}),
+    "bz2": Recipe(0.1, 5, RIG_SCALE, RawConfig(compression=Compression.BZ2)),
     # accuracy against truth, at half resolution
-    "noise_free": (0.15, 1, ACCURACY_SCALE, {"keypoints": NOISE_FREE}),
-    "noisy": (0.15, 2, ACCURACY_SCALE, {"keypoints": KeypointModel(), "clock_offset_ms": 25.0}),
+    "noise_free": Recipe(0.15, 1, ACCURACY_SCALE, RawConfig(keypoints=NOISE_FREE)),
+    "noisy": Recipe(0.15, 2, ACCURACY_SCALE, RawConfig(keypoints=KeypointModel(), clock_offset_ms=25.0)),
 }
 
 
 def recording(factory: pytest.TempPathFactory, name: str) -> Path:
     """The recording folder of one of RECORDINGS (made on first use in this session)."""
     if name not in _CACHE:
-        minutes, seed, scale, fields = RECORDINGS[name]
         out = factory.getbasetemp() / "raw" / name
-        config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=seed)
-        synth_raw(out, config, RawConfig(rig=small_rig(scale), **fields), progress=False)
+        synth_raw(out, *RECORDINGS[name].configs(), progress=False)
         _CACHE[name] = out / SEQ
     return _CACHE[name]
 
 
 def rig_of(name: str) -> RigProfile:
     """The rig a recording was made with."""
-    return small_rig(RECORDINGS[name][2])
+    return small_rig(RECORDINGS[name].rig_scale)
 
 
 def converted(factory: pytest.TempPathFactory, name: str, container: str = "ros1") -> Path:

@@ -1,21 +1,33 @@
 """The simulated rig's raw recordings: layout, topics, rates, clocks and faults, read back independently."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
+from typing import Any, Final, TypeVar
 
 import numpy as np
 import pytest
 from raw_recordings import RECORDINGS, SEQ, recording, rig_of, small_rig
 from rosbags.highlevel import AnyReader
+from rosbags.typesys.stores.ros1_noetic import (
+    sensor_msgs__msg__CameraInfo as CameraInfo,
+)
+from rosbags.typesys.stores.ros1_noetic import (
+    sensor_msgs__msg__CompressedImage as CompressedImage,
+)
+from rosbags.typesys.stores.ros1_noetic import (
+    sensor_msgs__msg__Imu as Imu,
+)
 from test_synth import tree_digest
 
 from realim.errors import SimError
 from realim.format.sequence import read_sequence
 from realim.geometry import interpolate_poses
-from realim.raw.rosmsgs import KEYPOINTS_TYPE, RosVersion, typestore
+from realim.raw.rosmsgs import KEYPOINTS_TYPE, TFMESSAGE, RosVersion, typestore
 from realim.sim.events import EventKind, make_events
 from realim.sim.keypoints import KeypointModel
 from realim.sim.recording import RawConfig, record_sequence, synth_raw
+from realim.sim.rosout import BagFormat
 from realim.sim.schedule import make_schedule
 from realim.sim.slam import PROCESSING_DELAY_S, simulate_slam
 from realim.sim.synth import SynthConfig, simulated_sequences
@@ -32,6 +44,20 @@ def faulty(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 Recorded = list[tuple[int, str, bytes]]  # receive time ns, message type, serialised message
+ROS1_TYPES: Final = typestore(RosVersion.ROS1)
+Msg = TypeVar("Msg", CameraInfo, CompressedImage, Imu)
+
+
+def decode(raw: bytes, cls: type[Msg]) -> Msg:
+    """A serialised ROS1 message of one of Noetic's types, typed as its rosbags class."""
+    msg = ROS1_TYPES.deserialize_ros1(raw, cls.__msgtype__)
+    assert isinstance(msg, cls)
+    return msg
+
+
+def decode_user_type(raw: bytes, msgtype: str) -> Any:
+    """A serialised ROS1 message of a type registered from its .msg text (rosbags has no class to narrow to)."""
+    return ROS1_TYPES.deserialize_ros1(raw, msgtype)
 
 
 def read_all(paths: list[Path]) -> dict[str, Recorded]:
@@ -63,6 +89,7 @@ def test_layout_and_manifest(formats: Path) -> None:
 def test_topics_rates_and_messages_follow_the_rig(formats: Path) -> None:
     rig = rig_of("formats")
     msgs = read_all([formats / f"{SEQ}_2023-11-14-22-13-20.bag"])
+    assert rig.front.imu_topic is not None  # the rig records its front camera's IMU
     expected = {
         rig.rear.color.recorded_topic: rig.rear.rate_hz,
         rig.rear.depth.recorded_topic: rig.rear.rate_hz,
@@ -76,19 +103,18 @@ def test_topics_rates_and_messages_follow_the_rig(formats: Path) -> None:
     t = read_sequence(formats / "truth").robot.t
     for topic, rate in expected.items():
         assert abs(len(msgs[topic]) - rate * (t[-1] - t[0])) <= 1.5, topic
-    ts = typestore(RosVersion.ROS1)
-    info = ts.deserialize_ros1(msgs[rig.rear.depth.info_topic][0][2], "sensor_msgs/msg/CameraInfo")
+    info = decode(msgs[rig.rear.depth.info_topic][0][2], CameraInfo)
     assert (info.width, info.height, info.distortion_model) == (rig.rear.width, rig.rear.height, "plumb_bob")
     assert np.allclose(info.D, rig.rear.intrinsics.distortion) and info.K[0] == rig.rear.intrinsics.fx
     assert info.header.frame_id == "cam_rear_color_optical_frame"
-    imu = ts.deserialize_ros1(msgs[rig.front.imu_topic][0][2], "sensor_msgs/msg/Imu")
+    imu = decode(msgs[rig.front.imu_topic][0][2], Imu)
     assert imu.orientation_covariance[0] == -1 and imu.orientation.w == 0  # realsense publishes no orientation
     assert (
         9.0 < np.linalg.norm([imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z]) < 10.6
     )
-    depth = ts.deserialize_ros1(msgs[rig.rear.depth.recorded_topic][0][2], "sensor_msgs/msg/CompressedImage")
+    depth = decode(msgs[rig.rear.depth.recorded_topic][0][2], CompressedImage)
     assert depth.format == "16UC1; compressedDepth png" and bytes(depth.data[12:16]) == b"\x89PNG"
-    statics = [ts.deserialize_ros1(raw, "tf2_msgs/msg/TFMessage") for _, _, raw in msgs["/tf_static"]]
+    statics = [decode_user_type(raw, TFMESSAGE) for _, _, raw in msgs["/tf_static"]]
     parents: dict[str, list[str]] = {}
     for msg in statics:
         for tr in msg.transforms:
@@ -102,12 +128,11 @@ def test_topics_rates_and_messages_follow_the_rig(formats: Path) -> None:
 
 def test_keypoints_arrive_after_their_image_and_hide_low_confidence(formats: Path) -> None:
     rig = rig_of("formats")
-    ts = typestore(RosVersion.ROS1)
     msgs = read_all([formats / f"{SEQ}_2023-11-14-22-13-20.bag"])
     late, zeroed, low = [], 0, 0
     for t, msgtype, raw in msgs[rig.keypoints.topic]:
         assert msgtype == KEYPOINTS_TYPE
-        kp = ts.deserialize_ros1(raw, msgtype)
+        kp = decode_user_type(raw, msgtype)
         stamp = kp.header.stamp.sec * 10**9 + kp.header.stamp.nanosec
         late.append((t - stamp) * 1e-9)
         people = np.asarray(kp.keypoints).reshape(-1, 17, 3)
@@ -139,15 +164,14 @@ def test_faults_are_in_the_files(faulty: Path) -> None:
     active = sorted(faulty.glob("*.bag.active"))
     assert len(parts) >= 2 and len(active) == 1 and active[0].name.endswith(f"_{len(parts)}.bag.active")
     msgs = read_all(parts)
-    ts = typestore(RosVersion.ROS1)
     first = read_all(parts[:1])
     assert "/tf_static" in first and all("/tf_static" not in read_all([p]) for p in parts[1:])
-    seqs = [ts.deserialize_ros1(raw, m).header.seq for _, m, raw in msgs[rig.rear.depth.recorded_topic]]
+    seqs = [decode(raw, CompressedImage).header.seq for _, _, raw in msgs[rig.rear.depth.recorded_topic]]
     assert sum(np.diff(seqs) - 1) > 0  # dropped frames leave seq gaps
 
     # the rear camera's clock runs 40 ms ahead (+ drift) of the front's: compare stamps with receive times
     def lag(topic: str) -> float:
-        stamps = [ts.deserialize_ros1(raw, m).header.stamp for _, m, raw in msgs[topic]]
+        stamps = [decode(raw, CameraInfo).header.stamp for _, _, raw in msgs[topic]]
         return min(t - (s.sec * 10**9 + s.nanosec) for (t, _, _), s in zip(msgs[topic], stamps, strict=True)) * 1e-9
 
     assert lag(rig.front.color.info_topic) - lag(rig.rear.depth.info_topic) == pytest.approx(0.040, abs=0.003)
@@ -159,17 +183,15 @@ def test_bad_raw_options_are_one_line_errors() -> None:
     with pytest.raises(SimError, match=r"--drop-rate 0\.9 is outside 0\.\.0\.5"):
         RawConfig(drop_rate=0.9)
     with pytest.raises(SimError, match="formats are ros1, ros2-sqlite3, ros2-mcap, mcap"):
-        RawConfig(formats=("ros3",))
+        RawConfig(formats=("ros3",))  # type: ignore[arg-type]  # a string, as from the command line, unknown
     with pytest.raises(SimError, match="apply to ROS1 bags"):
-        RawConfig(formats=("mcap",), unindexed=True)
+        RawConfig(formats=(BagFormat.MCAP,), unindexed=True)
 
 
 def test_same_seed_same_bytes_in_one_process_or_in_workers(faulty: Path, tmp_path: Path) -> None:
     """Every frame's randomness is its own: rendering in worker processes writes the same files, faults and all."""
-    minutes, seed, scale, fields = RECORDINGS["faulty"]
-    config = SynthConfig(buildings=1, sequences_per_building=1, minutes=minutes, seed=seed)
-    raw = RawConfig(rig=small_rig(scale), workers=2, **fields)
-    again = synth_raw(tmp_path / "w2", config, raw, progress=False)
+    config, raw = RECORDINGS["faulty"].configs()
+    again = synth_raw(tmp_path / "w2", config, replace(raw, workers=2), progress=False)
     assert tree_digest(again / SEQ) == tree_digest(faulty)
 
 
