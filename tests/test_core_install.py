@@ -47,7 +47,9 @@ def cv_file(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     return out
 
 
-def test_validate_info_score_and_baselines_run_without_any_extra(sim_dataset: Path, cv_file: Path, tmp_path) -> None:
+def test_validate_info_score_and_baselines_run_without_any_extra(
+    sim_dataset: Path, cv_file: Path, tmp_path: Path
+) -> None:
     checks = {
         ("validate", str(sim_dataset)): "valid",
         ("info", str(sim_dataset)): "sequences",

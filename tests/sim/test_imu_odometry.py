@@ -12,9 +12,8 @@ R_IMU = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # optic
 def test_imu_of_a_robot_turning_on_the_spot() -> None:
     t = np.arange(0, 10, 1 / 30)
     T = planar_pose(np.zeros_like(t), np.zeros_like(t), 0.5 * t)
-    imu = simulate_imu(
-        np.arange(1, 9, 1 / 200), t, T, se3(R_IMU, [0.2, 0.0, 1.0]), np.random.default_rng(0), NO_IMU_NOISE
-    )
+    T_base_imu = se3(R_IMU, np.array([0.2, 0.0, 1.0]))
+    imu = simulate_imu(np.arange(1, 9, 1 / 200), t, T, T_base_imu, np.random.default_rng(0), NO_IMU_NOISE)
     assert np.allclose(imu.gyro_rad_s, R_IMU.T @ [0.0, 0.0, 0.5], atol=1e-6)
     # a level IMU at rest feels the floor pushing up: +g along base z, i.e. -y in an optical frame
     assert np.allclose(imu.accel_mps2, R_IMU.T @ [0.0, 0.0, GRAVITY_MPS2], atol=1e-6)
@@ -23,9 +22,8 @@ def test_imu_of_a_robot_turning_on_the_spot() -> None:
 def test_imu_feels_forward_acceleration() -> None:
     t = np.arange(0, 10, 1 / 30)
     T = planar_pose(0.25 * t**2, np.zeros_like(t), np.zeros_like(t))  # 0.5 m/s^2 along base x
-    imu = simulate_imu(
-        np.arange(1, 9, 1 / 200), t, T, se3(np.eye(3), [0.0, 0.0, 1.0]), np.random.default_rng(0), NO_IMU_NOISE
-    )
+    T_base_imu = se3(np.eye(3), np.array([0.0, 0.0, 1.0]))
+    imu = simulate_imu(np.arange(1, 9, 1 / 200), t, T, T_base_imu, np.random.default_rng(0), NO_IMU_NOISE)
     assert np.allclose(imu.accel_mps2, [0.5, 0.0, GRAVITY_MPS2], atol=1e-6)
 
 

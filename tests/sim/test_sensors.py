@@ -60,7 +60,7 @@ def test_rendered_depth_lies_on_the_building() -> None:
     renderer = SceneRenderer(building, noise=DepthNoise(sd_per_m2=0.002, edge_hole_prob=0.0))
     place = building.places[0].xy_m
     mount = Mount((0.0, 0.0, 1.2), math.degrees(0.3), -10.0, 0.0)
-    T_map_optical = se3(np.eye(3), [place[0], place[1], 0.0]) @ mount.T_base_optical
+    T_map_optical = se3(np.eye(3), np.array([place[0], place[1], 0.0])) @ mount.T_base_optical
     frame = renderer.render(
         camera_rays(CAM), T_map_optical, None, np.random.default_rng(0), depth_max_m=8.0, coarse=False
     )
@@ -86,7 +86,7 @@ def test_the_person_is_drawn_where_nearer_and_coarse_render_blocks() -> None:
     renderer = SceneRenderer(building)
     place = building.places[0].xy_m
     mount = Mount((0.0, 0.0, 1.0), 0.0, 0.0, 0.0)
-    T_map_optical = se3(np.eye(3), [place[0], place[1], 0.0]) @ mount.T_base_optical
+    T_map_optical = se3(np.eye(3), np.array([place[0], place[1], 0.0])) @ mount.T_base_optical
     from realim.sim.sensors import body_capsules
 
     joints = np.zeros((18, 3))

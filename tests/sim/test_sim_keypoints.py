@@ -45,6 +45,7 @@ def test_misses_and_people_out_of_view() -> None:
     noisy = detect_person(
         person(), CAM, depth, np.random.default_rng(0), KeypointModel(pixel_sd_frac=0.02, miss_rate=0.0)
     )
+    assert noisy is not None  # miss_rate 0: always detected
     uv, _ = CAM.project(person())
     err = np.linalg.norm(noisy.keypoints[:, :2] - uv, axis=1)
     box = np.sqrt(np.prod(uv.max(axis=0) - uv.min(axis=0)))
