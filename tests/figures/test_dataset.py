@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SPEED_MPS, V1
+from figures.figure_cases import SPEED_MPS, V1
 
 from realim.figures.dataset import dataset_figure, load_overview
 from realim.format.dataset import Split, dataset_writer, open_dataset

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import V1
+from figures.figure_cases import V1
 from matplotlib.collections import PolyCollection
 
 from realim.benchmark.protocol import load_protocol

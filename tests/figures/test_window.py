@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROBOT_OFFSET_M, SPEED_MPS, V1, WALL_Y_M, sideways_prediction
+from figures.figure_cases import ROBOT_OFFSET_M, SPEED_MPS, V1, WALL_Y_M, sideways_prediction
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.image import imread
