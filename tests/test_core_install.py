@@ -71,3 +71,24 @@ def test_a_command_that_needs_an_extra_names_it_in_one_line(sim_dataset: Path, t
         "pip install 'realim[view]'"
     )
     assert list(tmp_path.iterdir()) == []
+
+
+def test_every_source_folder_is_a_listed_package_and_every_data_file_is_shipped() -> None:
+    """A folder or data file the wheel would silently leave out (a new subpackage, templates, migrations) fails."""
+    tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {"realim": "realim", "realim.converters": "converters", "realim.leaderboard": "leaderboard",
+               "realim.schemas": "schemas"}  # fmt: skip
+    assert tool["package-dir"] == folders
+    files_of: dict[str, list[Path]] = {}
+    for package, folder in folders.items():
+        for path in (ROOT / folder).rglob("*"):
+            if path.is_file() and "__pycache__" not in path.parts:
+                sub = ".".join((package, *path.parent.relative_to(ROOT / folder).parts))
+                if not sub.startswith(tuple(f"{p}." for p in folders if p != package and p.startswith(package))):
+                    files_of.setdefault(sub, []).append(path)
+    assert set(files_of) == set(tool["packages"])
+    globs = tool["package-data"]
+    for package, files in files_of.items():
+        data = [f for f in files if f.suffix != ".py"]
+        unshipped = [f.name for f in data if not any(f.match(g) for g in globs.get(package, []))]
+        assert not unshipped, f"{package}: {unshipped} are in no package-data glob"
