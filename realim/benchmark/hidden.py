@@ -341,7 +341,8 @@ def regenerable_truth(dataset: DatasetReader) -> str | None:
     """Why a dataset's truth is not hidden, or None: a Sim-IM dataset made from a public or guessable seed.
 
     Anyone can rerun `realim synth` with a known seed (the default datasets' are public) or search small ones,
-    and so rebuild every future; a site makes its simulated test data with `realim.sim.secret.synth_secret`.
+    and so rebuild every future; a site makes its simulated test data with `realim synth canonical --secret-seed`
+    (`realim.sim.secret.synth_secret`).
     """
     source = dataset.manifest.get("source", {})
     if not isinstance(source, Mapping) or source.get("kind") != "sim-im":
@@ -351,5 +352,5 @@ def regenerable_truth(dataset: DatasetReader) -> str | None:
         return None
     return (
         f"dataset '{dataset.name}' is Sim-IM made with seed {seed}, which anyone can regenerate; make the hidden "
-        "test data with realim.sim.secret.synth_secret (a secret seed)"
+        "test data with `realim synth canonical OUT --secret-seed`"
     )

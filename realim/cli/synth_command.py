@@ -93,7 +93,13 @@ def _world_options(*, buildings: int, sequences: int) -> Callable[[Callable[...,
     type=existing_path,
     help="Folder of BVH motion capture to retarget instead of the procedural gait.",
 )
-def synth_canonical_command(out: Path, config: "SynthConfig", rig: str, quiet: bool) -> None:
+@click.option(
+    "--secret-seed",
+    is_flag=True,
+    help="Draw the seed from the system's randomness (127 bits) instead of --seed: for a benchmark site's hidden "
+    "test set, which nobody can regenerate (keep the dataset on the server).",
+)
+def synth_canonical_command(out: Path, config: "SynthConfig", rig: str, quiet: bool, secret_seed: bool) -> None:
     """Write a canonical ground-truth dataset to OUT.
 
     OUT is never overwritten. One sequence per walk (person skeleton, robot poses, cloud, map, the rig's
@@ -103,12 +109,18 @@ def synth_canonical_command(out: Path, config: "SynthConfig", rig: str, quiet: b
     Example:
         realim synth canonical sim-im --buildings 5 --sequences 2 --minutes 4 --seed 0
     """
+    from dataclasses import replace
+
     from realim.raw.rig import load_rig
+    from realim.sim.secret import secret_seed as draw_secret_seed
     from realim.sim.synth import synth_canonical
 
+    if secret_seed:
+        config = replace(config, seed=draw_secret_seed())
     synth_canonical(out, config, rig=load_rig(rig), progress=not quiet)
     count = config.buildings * config.sequences_per_building
-    click.echo(f"wrote {out}: {count} sequences in {config.buildings} buildings")
+    secret = " (secret seed: keep this dataset on the server only)" if secret_seed else ""
+    click.echo(f"wrote {out}: {count} sequences in {config.buildings} buildings{secret}")
 
 
 @synth.command("raw")

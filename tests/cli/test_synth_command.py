@@ -106,3 +106,23 @@ def test_demo_runs_and_reuses_its_dataset(tmp_path: Path, monkeypatch: pytest.Mo
     (tmp_path / "sim-im" / "ha_f1_seq1" / "human.npz").write_bytes(b"")
     third = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path)])
     assert third.exit_code == 2 and "exists but is not a valid dataset" in third.stderr
+
+
+def test_a_secret_seed_makes_truth_nobody_can_regenerate(tmp_path: Path) -> None:
+    from realim.benchmark.hidden import MIN_SECRET_SEED, regenerable_truth
+    from realim.format.dataset import open_dataset
+
+    small = ["--buildings", "1", "--sequences", "1", "--minutes", "0.2", "--quiet"]
+    seeds = []
+    for name in ("a", "b"):
+        result = CliRunner().invoke(cli, ["synth", "canonical", str(tmp_path / name), *small, "--secret-seed"])
+        assert result.exit_code == 0, result.output
+        assert "secret seed" in result.output
+        ds = open_dataset(tmp_path / name)
+        assert regenerable_truth(ds) is None and validate_path(tmp_path / name) == []
+        seeds.append(ds.manifest["source"]["seed"])
+    assert seeds[0] != seeds[1] and min(seeds) >= MIN_SECRET_SEED
+    public = CliRunner().invoke(cli, ["synth", "canonical", str(tmp_path / "public"), *small])
+    assert public.exit_code == 0
+    reason = regenerable_truth(open_dataset(tmp_path / "public"))
+    assert reason is not None and "--secret-seed" in reason
