@@ -4,6 +4,10 @@ SQLite runs in WAL mode (readers never wait for the one writer) with a busy time
 first reads and then decides (a quota check, then an insert) must hold the write lock from its start, or two
 of them could both pass the check: `write_session` opens it with `BEGIN IMMEDIATE` on SQLite; on PostgreSQL the
 same code locks the rows it reads (`SELECT ... FOR UPDATE`, a no-op in SQLite's compiler).
+
+PostgreSQL is reached through psycopg 3 (`postgresql+psycopg://USER:PASSWORD@HOST:PORT/NAME`, or a unix socket:
+`postgresql+psycopg://USER@/NAME?host=/run/postgresql`), at its default isolation (READ COMMITTED); pooled
+connections are pinged before use, so a restarted server costs no request.
 """
 
 import contextlib
@@ -16,8 +20,9 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.engine import Connection
+from sqlalchemy.exc import ArgumentError, NoSuchModuleError
 from sqlalchemy.orm import Session, sessionmaker
 
 from realim.leaderboard.config import SiteError
@@ -53,9 +58,26 @@ def _sqlite_setup(engine: Engine) -> None:
         conn.exec_driver_sql("BEGIN IMMEDIATE" if conn.get_execution_options().get(IMMEDIATE) else "BEGIN")
 
 
+def _shown(url: str) -> str:
+    """A URL fit for a message: its password hidden."""
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except ArgumentError:
+        return "(unparsable)"
+
+
 def make_engine(url: str) -> Engine:
-    """An engine for a database URL (`sqlite:///...` or `postgresql+psycopg://...`)."""
-    engine = create_engine(url, pool_pre_ping=not url.startswith("sqlite"))
+    """An engine for a database URL (`sqlite:///...` or `postgresql+psycopg://...`).
+
+    Raises:
+        SiteError: the URL cannot be parsed, or names a database or driver that is not installed.
+    """
+    try:
+        engine = create_engine(url, pool_pre_ping=not url.startswith("sqlite"))
+    except (ArgumentError, NoSuchModuleError, ImportError) as err:
+        msg = (f"database URL {_shown(url)}: {err}; use sqlite:///FILE or "
+               "postgresql+psycopg://USER:PASSWORD@HOST:PORT/NAME")  # fmt: skip
+        raise SiteError(msg.replace("\n", " ")) from err
     if engine.dialect.name == "sqlite":
         _sqlite_setup(engine)
     return engine

@@ -8,8 +8,9 @@ cd "$(dirname "$0")/.."
 # chromium: the headless browser the viewer's tests take screenshots with.
 # python3-rosbag (+ message packages, numpy): the genuine ROS1 library, for Debian's own python3 only; a test
 #   proves the simulated bags open in it.
+# postgresql: the server binaries (initdb, pg_ctl) the leaderboard's tests start a throw-away cluster with.
 apt_packages=(libusb-1.0-0 chromium python3-rosbag python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs
-    python3-numpy)
+    python3-numpy postgresql)
 missing=()
 for pkg in "${apt_packages[@]}"; do
     dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")

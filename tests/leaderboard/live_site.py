@@ -1,5 +1,5 @@
-"""The live benchmark site of the server tests: a real SQLite database in WAL mode, a real uvicorn server on a
-free local port (in a thread), a real worker process, and prediction files made by the project's baselines.
+"""The live benchmark site of the server tests: a real database (SQLite in WAL mode or PostgreSQL), a real uvicorn
+server on a free local port (in a thread), a real worker process, and prediction files made by the project's baselines.
 
 Phases of the site, on a split of the small simulated dataset whose test set holds two sequences and whose val
 set one (a phase that is not hidden serves every window, so it may not share a sequence with a hidden one):
@@ -138,8 +138,9 @@ class _Thread(threading.Thread):
         self.server.run(sockets=[self.sock])
 
 
-def start_live(sim_dataset: Path, root: Path) -> Iterator[Live]:
-    """Make the site in `root`, serve it, start its worker; yield it, then stop both."""
+def start_live(sim_dataset: Path, root: Path, database: str | None = None) -> Iterator[Live]:
+    """Make the site in `root` (on `database`, an SQLAlchemy URL; None: its SQLite file), serve it, start its
+    worker; yield it, then stop both."""
     split = str(_split_file(sim_dataset, root / "lb-split.json"))
     phases = (
         PhaseConfig(name="open", split=split, set_name="val", hidden=False, private_share=0.0, max_upload_mb=1,
@@ -150,7 +151,9 @@ def start_live(sim_dataset: Path, root: Path) -> Iterator[Live]:
         PhaseConfig(name="one", split=split, set_name="val", hidden=False, private_share=0.0,
                     limits=Limits(per_day=1, total=1)),
     )  # fmt: skip
-    site = init_site(root / "site", site_config(sim_dataset, title="Test bench", phases=phases, lease_s=5.0))
+    site = init_site(
+        root / "site", site_config(sim_dataset, title="Test bench", phases=phases, lease_s=5.0, database=database)
+    )
     seed_site(site, reference=True, echo=lambda _line: None)
     db = site.database()
     add_team(db, "hosts")

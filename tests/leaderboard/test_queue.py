@@ -1,8 +1,10 @@
-"""The job queue on a real SQLite database in WAL mode: atomic claims, leases, the reaper, zombies, cancels."""
+"""The job queue on real databases (SQLite in WAL mode, PostgreSQL): atomic claims, leases, the reaper, zombies,
+cancels."""
 
 import datetime as dt
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -25,15 +27,16 @@ from realim.leaderboard.queue import (
 
 
 @pytest.fixture
-def db(tmp_path: Path) -> Database:
-    database = Database(f"sqlite:///{tmp_path / 'q.db'}")
+def db(database_url: str) -> Iterator[Database]:
+    database = Database(database_url)
     upgrade(database)
     with database.session() as session:
         session.add(Phase(name="p", split="default", set_name="test", protocol="realim-v1", opens_at=utcnow(),
                           closes_at=None, public=True, hidden=True, private_share=0.5, per_day=5, total=10,
                           in_flight=2, count_failed=False, max_upload_mb=10))  # fmt: skip
         session.add(Team(name="t", hosted=False))
-    return database
+    yield database
+    database.dispose()  # PostgreSQL: no connection outlives its test
 
 
 def _queue(db: Database, n: int, kind: Kind = Kind.PARTICIPANT) -> list[int]:
@@ -56,9 +59,11 @@ def _state(db: Database, sid: int) -> Submission:
         return session.get_one(Submission, sid)
 
 
-def test_the_database_runs_in_wal_mode(db: Database) -> None:
+def test_an_sqlite_database_runs_in_wal_mode(tmp_path: Path) -> None:
+    db = Database(f"sqlite:///{tmp_path / 'wal.db'}")
     with db.engine.connect() as conn:
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+    db.dispose()
 
 
 def test_concurrent_workers_claim_every_job_exactly_once(db: Database, tmp_path: Path) -> None:

@@ -7,18 +7,20 @@ import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from click.testing import CliRunner
+from live_site import Live
+from sqlalchemy import func, select
 
 from realim.cli import cli
 from realim.errors import OutputExistsError
 from realim.leaderboard.auth import AuthError, create_token, verify_token
 from realim.leaderboard.config import PhaseConfig, SiteError, load_site_config, site_config
 from realim.leaderboard.db import Database, current_revision, head_revision, upgrade
-from realim.leaderboard.models import Base, Scope, Team
+from realim.leaderboard.models import Base, Scope, Team, Worker
 from realim.leaderboard.site import init_site, open_site, upgrade_site
 
 
-def test_the_migrations_create_exactly_the_models_tables(tmp_path: Path) -> None:
-    db = Database(f"sqlite:///{tmp_path / 'm.db'}")
+def test_the_migrations_create_exactly_the_models_tables(database_url: str) -> None:
+    db = Database(database_url)
     assert current_revision(db) == ""
     assert upgrade(db) == head_revision() != ""
     with db.engine.connect() as conn:
@@ -26,6 +28,24 @@ def test_the_migrations_create_exactly_the_models_tables(tmp_path: Path) -> None
     assert diff == []
     assert upgrade(db) == head_revision()  # again: nothing to do
     db.dispose()
+
+
+def test_the_live_site_and_its_worker_run_on_the_backend(live: Live, backend: str) -> None:
+    db = live.site.database()
+    try:
+        assert db.engine.dialect.name == backend
+        with db.session() as session:  # the worker process registered itself in this database
+            assert session.scalar(select(func.count()).select_from(Worker)) >= 1
+    finally:
+        db.dispose()
+    assert (live.site.root / "realim.db").exists() == (backend == "sqlite")
+
+
+@pytest.mark.parametrize("url", ["mysql+nothing://u:pw@host/db", "not a url"])
+def test_a_bad_database_url_is_one_line_without_its_password(url: str) -> None:
+    with pytest.raises(SiteError, match=r"^database URL .*; use sqlite:///FILE or postgresql\+psycopg://") as err:
+        Database(url)
+    assert "pw" not in str(err.value)
 
 
 def test_a_site_is_made_once_and_its_secret_is_private(sim_dataset: Path, tmp_path: Path) -> None:
