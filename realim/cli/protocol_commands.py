@@ -6,8 +6,10 @@ from typing import TypeVar
 
 import click
 
-from realim.benchmark.splits import SplitKind, make_split
 from realim.cli.options import existing_path, new_path
+
+# SplitKind's values, spelled out so that `realim --help` need not import numpy (a test keeps them equal)
+SPLIT_KINDS = ("by-sequence", "cross-building", "authors")
 
 FC = TypeVar("FC", bound=Callable[..., object])
 
@@ -69,7 +71,7 @@ def splits_check(dataset_path: Path, split_file: Path) -> None:
 @click.argument("dataset_path", type=existing_path)
 @click.option(
     "--kind",
-    type=click.Choice([k.value for k in SplitKind]),
+    type=click.Choice(SPLIT_KINDS),
     required=True,
     help="by-sequence (seeded shuffle), cross-building (held-out buildings), authors (Real-IM by name).",
 )
@@ -83,6 +85,7 @@ def splits_make(
     dataset_path: Path, kind: str, test_buildings: tuple[str, ...], seed: int, val_fraction: float, out: Path
 ) -> None:
     """Write a new split file for a dataset (the dataset itself is never modified)."""
+    from realim.benchmark.splits import SplitKind, make_split
     from realim.format.dataset import open_dataset
     from realim.io import save_json
 

@@ -49,3 +49,9 @@ def test_make_split_dispatches_every_kind_to_its_maker() -> None:
     assert list(make_split(SplitKind.CROSS_BUILDING, building_of, test_buildings=["hb"]).sets["test"]) == ids[4:]
     with pytest.raises(ProtocolError, match="authors' Real-IM split needs sequences"):
         make_split(SplitKind.AUTHORS, building_of)
+
+
+def test_the_command_offers_every_split_kind() -> None:
+    from realim.cli.protocol_commands import SPLIT_KINDS
+
+    assert tuple(k.value for k in SplitKind) == SPLIT_KINDS
