@@ -94,6 +94,21 @@ def test_hosted_jobs_are_claimed_first(db: Database) -> None:
     assert [j.submission_id for j in order if j] == [*hosted, *late]
 
 
+def test_a_claim_skips_a_row_another_transaction_has_locked(db: Database, backend: str) -> None:
+    if backend != "postgresql":
+        pytest.skip("SQLite has one writer at a time: there are no row locks to skip")
+    first, second = _queue(db, 2)
+    claimed: list[int] = []
+    with db.engine.connect() as other, other.begin():  # another worker mid-claim: it holds the first row
+        other.execute(select(Submission.id).where(Submission.id == first).with_for_update())
+        thread = threading.Thread(target=lambda: claimed.append(getattr(claim(db, "w", 30), "submission_id", 0)))
+        thread.start()
+        thread.join(timeout=10)  # without SKIP LOCKED the claim would wait here for the lock
+        assert claimed == [second]
+    job = claim(db, "w", 30)  # the lock released, the first row is claimable again
+    assert job is not None and job.submission_id == first
+
+
 def test_only_the_lease_holder_can_write_the_result(db: Database) -> None:
     (sid,) = _queue(db, 1)
     job = claim(db, "zombie", lease_s=0.05)
