@@ -124,7 +124,8 @@ def test_tokens_are_stored_as_keyed_hashes_and_checked(tmp_path: Path) -> None:
         session.flush()
         token = create_token(session, key, team, Scope.PARTICIPANT)
     raw = (tmp_path / "t.db").read_bytes()
-    assert token.split("_")[2].encode() not in raw  # only the hash is stored
+    secret = token.split("_", 2)[2]  # the secret may itself hold "_" (url-safe base64)
+    assert len(secret) >= 40 and secret.encode() not in raw  # only the hash is stored
     with db.session() as session:
         assert verify_token(session, key, token).team == "a"
         with pytest.raises(AuthError, match=r"^invalid token"):
