@@ -381,7 +381,7 @@ def test_scored_halves_equal_scoring_each_half_alone(sim_dataset: Path, every_se
 def test_secret_seed_datasets_are_not_regenerable(sim_dataset: Path, tmp_path: Path) -> None:
     public = open_dataset(sim_dataset)
     reason = regenerable_truth(public)
-    assert reason is not None and "seed 3" in reason and "synth_secret" in reason
+    assert reason is not None and "seed 3" in reason and "--secret-seed" in reason
     config = SynthConfig(buildings=1, sequences_per_building=1, minutes=0.2, actors=1)
     seeds = [synth_secret(tmp_path / f"s{k}", config) for k in range(2)]
     assert seeds[0] != seeds[1] and min(seeds) >= 2**127 > MIN_SECRET_SEED
