@@ -21,6 +21,7 @@ __all__ = [
     "server",
     "site",
     "store",
+    "verdicts",
     "web",
     "worker",
 ]

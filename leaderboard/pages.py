@@ -17,11 +17,13 @@ from realim.benchmark.protocol import load_protocol
 from realim.leaderboard.admin import overview
 from realim.leaderboard.api import my_submissions, phase_json, submission
 from realim.leaderboard.auth import AuthError, Caller, session_cookie, verify_token
-from realim.leaderboard.board import Subset, board_rows, columns, primary_column
+from realim.leaderboard.board import Row, Subset, board_rows, columns, primary_column
 from realim.leaderboard.intake import Refused
 from realim.leaderboard.models import Kind, Phase, Result, Submission
+from realim.leaderboard.phaseset import Half
 from realim.leaderboard.plots import Series, error_plot
 from realim.leaderboard.queue import queue_status
+from realim.leaderboard.verdicts import Standing, errors_path, load_errors, standing
 from realim.leaderboard.web import SESSION_COOKIE, Context, context, may_see_subset, optional_caller
 
 __all__ = [
@@ -124,14 +126,52 @@ async def board_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Su
                  for c in cols}  # fmt: skip
         pages = max(1, -(-len(rows) // PAGE_ROWS))
         at = min(max(1, page), pages)
+        shown = rows[(at - 1) * PAGE_ROWS : at * PAGE_ROWS]
+        # Marks only on the public board's first page in rank order: "the row above" is then the next better rank.
+        marks = _marks(ctx, p, shown) if subset is Subset.PUBLIC and sort is None and at == 1 else frozenset()
         here = {"subset": subset.value, **({"sort": sort, "order": order} if sort else {})}
         nav = {n: "?" + urlencode({**here, "page": n}) for n in (at - 1, at + 1) if 1 <= n <= pages}
         return _render(request, ctx, "board.html", phase=p, subset=subset.value, columns=cols, groups=groups,
-                       rows=rows[(at - 1) * PAGE_ROWS : at * PAGE_ROWS], total=len(rows), page=at, pages=pages,
+                       rows=shown, marks=marks, total=len(rows), page=at, pages=pages,
                        nav=nav, primary=primary_column(p.protocol), sort=sort, order=order, sort_links=links,
                        subsets=[s.value for s in Subset])  # fmt: skip
 
     return await _page(request, ctx, build)
+
+
+def _shas(ctx: Context, ids: list[int]) -> dict[int, str]:
+    with ctx.db.session() as session:
+        found = session.execute(select(Submission.id, Submission.sha256).where(Submission.id.in_(ids)))
+        return {sid: sha for sid, sha in found}
+
+
+def _marks(ctx: Context, phase: Phase, rows: list[Row]) -> frozenset[int]:
+    """Indices of `rows` (rank order) not distinguishable from the row above on the public half."""
+    primary = primary_column(phase.protocol).key
+
+    def paths() -> list[Path]:
+        shas = _shas(ctx, [r.submission_id for r in rows])
+        return [errors_path(ctx.store.root, phase.id, shas[r.submission_id], Half.PUBLIC) for r in rows]
+
+    key = (phase.id, *((r.submission_id, r.values[primary]) for r in rows))
+    return ctx.marks.marks(key, paths)
+
+
+def _standings(ctx: Context, s: dict[str, Any]) -> list[tuple[str, Row, Standing | None]]:
+    """The submission against the phase's reference and best baseline on the public half (none not yet scored)."""
+    p = ctx.phase(s["phase"])
+    with ctx.db.session() as session:
+        rows = board_rows(session, p, Subset.PUBLIC, cache=ctx.boards)
+    others = [(name, next((r for r in rows if r.kind == kind.value), None))
+              for name, kind in (("reference", Kind.REFERENCE), ("best baseline", Kind.BASELINE))]  # fmt: skip
+    wanted = [(name, r) for name, r in others if r is not None and r.submission_id != s["id"]]
+    mine = load_errors(errors_path(ctx.store.root, p.id, s["sha256"], Half.PUBLIC))
+    shas = _shas(ctx, [r.submission_id for _, r in wanted])
+    out: list[tuple[str, Row, Standing | None]] = []
+    for name, r in wanted:
+        theirs = load_errors(errors_path(ctx.store.root, p.id, shas[r.submission_id], Half.PUBLIC))
+        out.append((name, r, None if mine is None or theirs is None else standing(mine, theirs)))
+    return out
 
 
 @cache
@@ -163,8 +203,9 @@ async def submission_page(request: Request, ctx: Ctx, submission_id: int) -> HTM
             records.append(("public half" if s["halves"] else "scored set", s["public"]))
         if s.get("private"):
             records.append(("private half", s["private"]))
+        standings = _standings(ctx, s) if s["public"] is not None else []
         return _render(request, ctx, "submission.html", s=s, records=records, labels=_labels(s["protocol"]),
-                       plot=s["public"] is not None)  # fmt: skip
+                       plot=s["public"] is not None, standings=standings)  # fmt: skip
 
     return await _page(request, ctx, build)
 

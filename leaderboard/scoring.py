@@ -10,14 +10,16 @@ from pathlib import Path
 from typing import Any
 
 from realim import __version__
+from realim.benchmark.compare import WindowErrors
 from realim.benchmark.hidden import Half, score_halves
 from realim.benchmark.prediction import Prediction, read_prediction
 from realim.benchmark.score import ScoreRecord, score_prediction
 from realim.errors import SubmissionError
 from realim.leaderboard.models import Phase, Result
 from realim.leaderboard.phaseset import PhaseSet, load_phase_set
+from realim.leaderboard.verdicts import half_errors
 
-__all__ = ["SUMMARY_KEYS", "Scorer", "summary", "validate_upload"]
+__all__ = ["SUMMARY_KEYS", "Scored", "Scorer", "summary", "validate_upload"]
 
 SUMMARY_KEYS = ("path_mm", "pose_mm", "final_displacement_mm", "collision_rate", "windows")
 
@@ -52,6 +54,14 @@ def validate_upload(path: Path, phase_set: PhaseSet, max_bytes: int, shown_as: s
     return pred
 
 
+@dataclass(frozen=True)
+class Scored:
+    """A scored file: its result, and its per-window errors on each half (what paired verdicts compare)."""
+
+    result: Result
+    errors: dict[Half, WindowErrors]
+
+
 @dataclass
 class Scorer:
     """Scores submissions of any phase; each phase's truth is loaded once per process."""
@@ -66,8 +76,8 @@ class Scorer:
             self._sets[phase.id] = load_phase_set(phase, self.dataset, self.key)
         return self._sets[phase.id]
 
-    def score(self, path: Path, phase: Phase) -> Result:
-        """Score a stored file of a phase (not yet bound to a submission).
+    def score(self, path: Path, phase: Phase) -> Scored:
+        """Score a stored file of a phase (not yet bound to a submission): its result and per-window errors.
 
         Raises:
             SubmissionError: the file fails validation (possible after a protocol or dataset change).
@@ -86,6 +96,7 @@ class Scorer:
         summaries = {"all": summary(record), "public": summary(public)}
         if private is not None:
             summaries["private"] = summary(private)
-        return Result(record=dict(record), public=dict(public), private=None if private is None else dict(private),
-                      summary=summaries, protocol_sha256=ps.protocol.sha256, scorer_version=__version__,
-                      worker="")  # fmt: skip
+        result = Result(record=dict(record), public=dict(public), private=None if private is None else dict(private),
+                        summary=summaries, protocol_sha256=ps.protocol.sha256, scorer_version=__version__,
+                        worker="")  # fmt: skip
+        return Scored(result=result, errors=half_errors(pred, ps))

@@ -23,6 +23,7 @@ from realim.leaderboard.phaseset import PhaseSet
 from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
+from realim.leaderboard.verdicts import MarkCache
 
 __all__ = [
     "SESSION_COOKIE",
@@ -50,6 +51,7 @@ class Context:
     scorer: Scorer
     slowdown: SlowDown = field(default_factory=SlowDown)
     boards: BoardCache = field(default_factory=BoardCache)
+    marks: MarkCache = field(default_factory=MarkCache)
 
     def phase(self, name: str) -> Phase:
         """A phase by name.

@@ -34,6 +34,7 @@ from realim.leaderboard.queue import (
 from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
+from realim.leaderboard.verdicts import errors_path, save_errors
 
 __all__ = ["Echo", "WorkerOptions", "run_worker", "wait_for_queue"]
 
@@ -84,7 +85,7 @@ def _process(site: Site, db: Database, scorer: Scorer, store: Store, job: Job, w
             if not path.is_file():
                 msg = f"stored file {job.sha256} is missing from {store.root}"
                 raise FileNotFoundError(msg)  # noqa: TRY301 (a system fault, handled with the others below)
-            result = scorer.score(path, phase)
+            scored = scorer.score(path, phase)
         except SubmissionError as err:
             finish_failed(db, job, worker, str(err))
             echo(f"submission {job.submission_id}: failed: {err}")
@@ -93,7 +94,9 @@ def _process(site: Site, db: Database, scorer: Scorer, store: Store, job: Job, w
             state = finish_error(db, job, worker, f"{type(err).__name__}: {err}", site.config.max_attempts)
             echo(f"submission {job.submission_id}: system error, now {state.value}:\n{traceback.format_exc()}")
             return
-        finish_scored(db, job, worker, result)
+        for half, errors in scored.errors.items():  # before the result, so a board never lists a row without them
+            save_errors(errors_path(store.root, job.phase_id, job.sha256, half), errors)
+        finish_scored(db, job, worker, scored.result)
         echo(f"submission {job.submission_id}: scored (attempt {job.attempt})")
     except LeaseLost:
         echo(f"submission {job.submission_id}: lease lost (cancelled or reclaimed); result discarded")
