@@ -153,8 +153,7 @@ def _marks(ctx: Context, phase: Phase, rows: list[Row]) -> frozenset[int]:
         shas = _shas(ctx, [r.submission_id for r in rows])
         return [errors_path(ctx.store.root, phase.id, shas[r.submission_id], Half.PUBLIC) for r in rows]
 
-    key = (phase.id, *((r.submission_id, r.values[primary]) for r in rows))
-    return ctx.marks.marks(key, paths)
+    return ctx.marks.marks(phase.id, tuple((r.submission_id, r.values[primary]) for r in rows), paths)
 
 
 def _standings(ctx: Context, s: dict[str, Any]) -> list[tuple[str, Row, Standing | None]]:

@@ -104,20 +104,21 @@ class MarkCache:
     content (its submissions and their figures), so the board reads it from memory between scorings."""
 
     def __init__(self) -> None:
-        self._marks: dict[tuple[object, ...], frozenset[int]] = {}
+        self._marks: dict[int, tuple[tuple[object, ...], frozenset[int]]] = {}  # per phase: its latest page
         self._lock = threading.Lock()
 
-    def marks(self, key: tuple[object, ...], paths: Callable[[], list[Path]]) -> frozenset[int]:
+    def marks(self, phase_id: int, key: tuple[object, ...], paths: Callable[[], list[Path]]) -> frozenset[int]:
         """Indices i (>= 1) of the rows whose errors are not distinguishable from those of row i - 1.
 
         Args:
+            phase_id: the board's phase (one page is kept per phase).
             key: what identifies the page's content (it is recomputed when the key changes).
             paths: gives the rows' error files in board order (called only when the key is new).
         """
         with self._lock:
-            cached = self._marks.get(key)
-        if cached is not None:
-            return cached
+            cached = self._marks.get(phase_id)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         errors = [load_errors(p) for p in paths()]
         out = set()
         for i in range(1, len(errors)):
@@ -126,5 +127,5 @@ class MarkCache:
                 out.add(i)
         found = frozenset(out)
         with self._lock:
-            self._marks[key] = found
+            self._marks[phase_id] = (key, found)
         return found
