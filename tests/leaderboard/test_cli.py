@@ -36,7 +36,7 @@ def test_admin_commands_manage_teams_tokens_and_phases(site: Site) -> None:
     assert token.startswith("rlm_")
     listed = _run("admin", root, "tokens")
     token_id = token.split("_")[1]
-    assert token_id in listed and "active" in listed and token.split("_")[2] not in listed
+    assert token_id in listed and "active" in listed and token.split("_", 2)[2] not in listed
     assert f"revoked token {token_id}" in _run("admin", root, "revoke", token_id)
     assert "revoked" in _run("admin", root, "tokens")
     assert "closes" in _run("admin", root, "close", "test", "--at", "2030-01-01T00:00:00")

@@ -143,7 +143,7 @@ def test_a_team_logs_in_with_its_token_and_sees_its_own_failures_only(live: Live
         ok = c.post("/login", data={"token": live.team_a, "next": "https://evil.example/"}, follow_redirects=False)
         assert ok.status_code == 303 and ok.headers["location"] == "/team"  # never an open redirect
         cookie = ok.cookies.get("realim_session")
-        assert cookie and live.team_a.split("_")[2] not in cookie  # the browser keeps a session, not the token
+        assert cookie and live.team_a.split("_", 2)[2] not in cookie  # the browser keeps a session, not the token
         page = c.get("/team").text
         assert "Team team A" in page and "Quota" in page
         mine = re.findall(r'href="/submissions/(\d+)"', page)
