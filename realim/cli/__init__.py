@@ -25,6 +25,7 @@ EXTRA_OF_MODULE = {
     **dict.fromkeys(("viser", "matplotlib"), "view"),
     "torch": "models",
     **dict.fromkeys(("fastapi", "uvicorn", "sqlalchemy", "alembic", "jinja2", "httpx", "psycopg"), "server"),
+    **dict.fromkeys(("dask", "distributed"), "cluster"),
 }
 
 
