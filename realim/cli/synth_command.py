@@ -145,7 +145,18 @@ def synth_canonical_command(out: Path, config: "SynthConfig", rig: str, quiet: b
 @click.option("--clock-drift-ppm", default=0.0, show_default=True, help="Rear camera clock drift, ppm.")
 @click.option("--unindexed", is_flag=True, help="Leave the last ROS1 bag unfinished (.bag.active, no index).")
 @click.option("--unclean-shutdown", is_flag=True, help="rtabmap killed: no optimised poses or map in the db.")
-@click.option("--rvl", is_flag=True, help="Database depth as RVL (rtabmap 0.21.10+) instead of PNG.")
+@click.option(
+    "--rtabmap-schema",
+    type=click.Choice(["0.20", "0.21", "0.22", "0.23"]),
+    default=None,
+    help="rtabmap release the database comes from: 0.20/0.21 (Noetic, 0.20 columns), 0.22, 0.23 "
+    "[default: 0.21 with --rvl, else 0.20].",
+)
+@click.option(
+    "--rvl/--png-depth",
+    default=None,
+    help="Database depth as RVL (rtabmap 0.21.10+) or 16-bit PNG [default: RVL from 0.21, PNG for 0.20].",
+)
 @click.option("--raw-images", is_flag=True, help="sensor_msgs/Image instead of compressed image topics.")
 @click.option(
     "--keypoint-noise",
@@ -174,7 +185,8 @@ def synth_raw_command(
     clock_drift_ppm: float,
     unindexed: bool,
     unclean_shutdown: bool,
-    rvl: bool,
+    rtabmap_schema: str | None,
+    rvl: bool | None,
     raw_images: bool,
     keypoint_noise: float,
     miss_rate: float,
@@ -192,6 +204,7 @@ def synth_raw_command(
         realim synth raw raw --minutes 1 --formats ros1,mcap --drop-rate 0.01 --clock-offset-ms 30
     """
     from realim.raw.rig import load_rig
+    from realim.sim.database import RtabmapRelease
     from realim.sim.keypoints import KeypointModel
     from realim.sim.recording import RawConfig, parse_formats, synth_raw
     from realim.sim.rosout import Compression
@@ -207,6 +220,7 @@ def synth_raw_command(
         unindexed=unindexed,
         unclean_shutdown=unclean_shutdown,
         rvl=rvl,
+        rtabmap_schema=None if rtabmap_schema is None else RtabmapRelease(rtabmap_schema),
         raw_images=raw_images,
         keypoints=KeypointModel(pixel_sd_frac=keypoint_noise, miss_rate=miss_rate),
         render_block=render_block,

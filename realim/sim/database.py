@@ -3,32 +3,62 @@
 Nodes are added as rtabmap processes them (their keyframe's local grids go into the map at the node's optimised
 pose); at the end come the links (neighbours and loop closures, each stored both ways) and a clean shutdown
 (optimised poses, the map, an `Info` row with the rig's parameters) or, for a killed rtabmap, none of those.
-The schema is 0.20's; the release recorded is 0.20.23 (16-bit PNG depth) or 0.21.13 (RVL depth).
+The release recorded is one per schema generation (`RtabmapRelease`): 0.20.23 (16-bit PNG depth) and 0.21.13
+write the 0.20 columns, 0.22.1 adds Data.depth_confidence (NULL: a RealSense gives none), 0.23.8
+Admin.dictionary_index; from 0.21 depth is RVL unless PNG is asked for (`Mem/DepthCompressionFormat`).
 """
 
+from enum import StrEnum, unique
 from pathlib import Path
 from typing import Final
 
 import numpy as np
 
 from realim.format.maps import OccupancyGrid
-from realim.geometry import invert, transform_points
+from realim.geometry import invert
 from realim.raw.rig import RigProfile
-from realim.raw.rtabmap.grid import grid_from_cells
+from realim.raw.rtabmap.grid import grid_from_cells, local_grid_in_map, map_from_local_grids
 from realim.raw.rtabmap.writer import LinkType, NodeRecord, RtabmapWriter
 from realim.sim.slam import PROCESSING_DELAY_S, SlamRun, loop_closures
 from realim.typing import NDArrayF32, NDArrayF64
 
-__all__ = ["VERSION_PNG", "VERSION_RVL", "DatabaseRecorder", "rtabmap_version", "version_tuple"]
+__all__ = ["VERSION_PNG", "VERSION_RVL", "DatabaseRecorder", "RtabmapRelease", "rtabmap_version", "version_tuple"]
 
-VERSION_PNG: Final = "0.20.23"  # Noetic's last 0.20 release: 16-bit PNG depth
-VERSION_RVL: Final = "0.21.13"  # Noetic 0.21.10+: RVL depth
-OBSTACLE_SHARE: Final = 0.5  # a cell is occupied when at least half the keyframes that saw it saw an obstacle
 _LINK_INFORMATION: Final = np.diag([1e4, 1e4, 1e4, 1e4, 1e4, 1e4])
 
 
+@unique
+class RtabmapRelease(StrEnum):
+    """The rtabmap a simulated recording's database comes from, one per schema generation (`--rtabmap-schema`)."""
+
+    V0_20 = "0.20"  # Noetic's last 0.20 release: 0.20 columns, 16-bit PNG depth only
+    V0_21 = "0.21"  # Noetic 0.21.10+: 0.20 columns, RVL depth by default
+    V0_22 = "0.22"  # + Data.depth_confidence
+    V0_23 = "0.23"  # + Admin.dictionary_index (current)
+
+    @property
+    def version(self) -> str:
+        """The release Admin.version names."""
+        return _RELEASES[self]
+
+    @property
+    def has_rvl(self) -> bool:
+        """Whether it can store depth as RVL (0.21.10+), its default from then on."""
+        return self is not RtabmapRelease.V0_20
+
+
+_RELEASES: Final = {
+    RtabmapRelease.V0_20: "0.20.23",
+    RtabmapRelease.V0_21: "0.21.13",
+    RtabmapRelease.V0_22: "0.22.1",
+    RtabmapRelease.V0_23: "0.23.8",
+}
+VERSION_PNG: Final = RtabmapRelease.V0_20.version
+VERSION_RVL: Final = RtabmapRelease.V0_21.version
+
+
 def rtabmap_version(rvl: bool) -> str:
-    """The rtabmap release a recording's database claims: RVL depth needs 0.21.10+."""
+    """The release of a Noetic recording's database without `--rtabmap-schema`: RVL depth needs 0.21.10+."""
     return VERSION_RVL if rvl else VERSION_PNG
 
 
@@ -68,9 +98,7 @@ class DatabaseRecorder:
             T_map_base: (4, 4) its optimised pose.
         """
         ground, obstacles = cells_base
-        self.cells_map.append(
-            (transform_points(T_map_base, ground)[:, :2], transform_points(T_map_base, obstacles)[:, :2])
-        )
+        self.cells_map.append(local_grid_in_map(T_map_base, ground, obstacles))
         self.writer.add_node(node, processed_s=node.stamp_s + PROCESSING_DELAY_S)
         self.writer.add_statistics(
             node.id,
@@ -86,9 +114,7 @@ class DatabaseRecorder:
         """The map rtabmap has now: every node added so far at its optimised pose (none yet: one unknown cell)."""
         if not self.cells_map:
             return grid_from_cells(np.zeros((0, 2)), np.zeros((1, 2)), self.cell_m)
-        ground = np.concatenate([g for g, _ in self.cells_map])
-        obstacles = np.concatenate([o for _, o in self.cells_map])
-        return grid_from_cells(ground, obstacles, self.cell_m, min_obstacle_share=OBSTACLE_SHARE)
+        return map_from_local_grids(self.cells_map, self.cell_m)
 
     def close(self, slam: SlamRun, rig: RigProfile, *, clean: bool, rvl: bool, closed_s: float) -> Path:
         """Write the links, then shut down cleanly (optimised poses, map, parameters) or as a killed rtabmap.

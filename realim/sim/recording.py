@@ -5,7 +5,7 @@ One recording per simulated sequence, in its own folder:
 ```
 <out>/<id>/
   <id>_<UTC start>.bag            ROS1 bag(s) (split: _0.bag, _1.bag, ...; unfinished: .bag.active)
-  <id>.db                         rtabmap database, schema 0.20
+  <id>.db                         rtabmap database, schema 0.20, 0.22 or 0.23 (--rtabmap-schema)
   <id>.mcap                       plain MCAP, ROS 1 profile            (--formats mcap)
   <id>_ros2_sqlite3/, <id>_ros2_mcap/   rosbag2 folders             (--formats ros2-sqlite3,ros2-mcap)
   recording.json                  what was simulated: rig, formats, faults, seeds, files
@@ -40,7 +40,7 @@ from realim.raw.rosmsgs import RosVersion
 from realim.raw.rtabmap.grid import GridParams
 from realim.sim.actor import ActorBody
 from realim.sim.building import Building
-from realim.sim.database import DatabaseRecorder, rtabmap_version
+from realim.sim.database import DatabaseRecorder, RtabmapRelease
 from realim.sim.events import FRAME_OF, EventKind, Events, make_events
 from realim.sim.frames import FrameMaker, FrameOptions
 from realim.sim.imu import simulate_imu
@@ -74,7 +74,10 @@ class RawConfig:
         clock_drift_ppm: rear camera clock running fast by this much, parts per million.
         unindexed: leave the last ROS1 bag unfinished (`.bag.active`, no index), as a killed recorder does.
         unclean_shutdown: rtabmap killed: no Admin.opt_* and no Info row in the database.
-        rvl: store keyframe depth as RVL (rtabmap 0.21.10+) rather than 16-bit PNG.
+        rvl: store keyframe depth as RVL (rtabmap 0.21.10+) rather than 16-bit PNG; None: the release's default
+            (RVL from 0.21). Always set once made.
+        rtabmap_schema: the rtabmap release (schema generation) the database comes from; None: 0.21 with RVL
+            depth, else 0.20. Always set once made.
         raw_images: record sensor_msgs/Image instead of the compressed transports.
         keypoints: the simulated detector's noise and misses.
         render_block: cast the building on blocks of this many pixels (upsampled); the person and rtabmap's
@@ -92,7 +95,8 @@ class RawConfig:
     clock_drift_ppm: float = 0.0
     unindexed: bool = False
     unclean_shutdown: bool = False
-    rvl: bool = False
+    rvl: bool | None = None
+    rtabmap_schema: RtabmapRelease | None = None
     raw_images: bool = False
     keypoints: KeypointModel = field(default_factory=KeypointModel)
     render_block: int = 2
@@ -105,6 +109,7 @@ class RawConfig:
             object.__setattr__(self, "compression", Compression(self.compression))
         except ValueError as err:
             raise SimError(_choice_message(err)) from err
+        self._resolve_rtabmap()
         if not self.formats or len(set(self.formats)) != len(self.formats):
             msg = f"synth raw: --formats {','.join(self.formats)} must name each format once, at least one"
             raise SimError(msg)
@@ -125,6 +130,29 @@ class RawConfig:
         if not (1 <= self.workers <= 16 and 0 <= self.png_level <= 9 and 1 <= self.render_block <= 8):
             msg = "synth raw: workers 1-16, png_level 0-9 and render_block 1-8"
             raise SimError(msg)
+
+    def _resolve_rtabmap(self) -> None:
+        """Fill in the release and depth codec left to their defaults (0.20 PNG; 0.21 and later RVL)."""
+        release = self.rtabmap_schema
+        if release is None:
+            release = RtabmapRelease.V0_21 if self.rvl else RtabmapRelease.V0_20
+        try:
+            release = RtabmapRelease(release)
+        except ValueError:
+            choices = ", ".join(r.value for r in RtabmapRelease)
+            msg = f"synth raw: --rtabmap-schema {release} is not one of {choices}"
+            raise SimError(msg) from None
+        rvl = release.has_rvl if self.rvl is None else self.rvl
+        if rvl and not release.has_rvl:
+            msg = "synth raw: RVL depth needs rtabmap 0.21.10+; use --rtabmap-schema 0.21 or later, or --png-depth"
+            raise SimError(msg)
+        object.__setattr__(self, "rtabmap_schema", release)
+        object.__setattr__(self, "rvl", rvl)
+
+    @property
+    def rtabmap_version(self) -> str:
+        """The release the database's Admin.version names (`rtabmap_schema` is set once the config is made)."""
+        return (self.rtabmap_schema or RtabmapRelease.V0_20).version
 
     @property
     def faults(self) -> Faults:
@@ -223,7 +251,7 @@ def _record(
         split_bytes=int(raw.split_mb * 1e6),
         unindexed_last=raw.unindexed,
     )
-    version = rtabmap_version(raw.rvl)
+    version = raw.rtabmap_version
     cell_m = GridParams.from_parameters(rig.rtabmap_parameters).cell_m
     db = DatabaseRecorder(folder / f"{sequence_id}.db", version, cell_m, np.random.default_rng([*seed, 0x57A7]))
     maker = FrameMaker(truth, building, body, rig, schedule, slam, raw.frame_options, seed)
@@ -241,7 +269,8 @@ def _record(
         topics = recorded_topics(rig, raw_images=raw.raw_images)
         _write_pass(events, frames, MessageMaker(rig, schedule, slam, imu), topics, sinks, db, slam, bar)
     paths = [p for group in sinks.values() for sink in group for p in sink.close()]
-    paths.append(db.close(slam, rig, clean=not raw.unclean_shutdown, rvl=raw.rvl, closed_s=float(robot.t[-1]) + 1.0))
+    closed_s = float(robot.t[-1]) + 1.0
+    paths.append(db.close(slam, rig, clean=not raw.unclean_shutdown, rvl=bool(raw.rvl), closed_s=closed_s))
     return RecordingManifest(
         id=sequence_id,
         building=truth.meta.building,

@@ -73,8 +73,9 @@ def test_bad_databases(formats_recording: Path, tmp_path: Path) -> None:
             con.executescript(sql)
         return path
 
-    with pytest.raises(ConvertError, match=r"newer.db: rtabmap database schema 0.22.0 is newer than realim reads"):
-        RtabmapDatabase(copy("newer.db", "UPDATE Admin SET version = '0.22.0';"))
+    with RtabmapDatabase(copy("newer.db", "UPDATE Admin SET version = '0.24.0';")) as db:  # core columns there
+        assert db.nodes().ids.size > 0
+        assert "newer.db: rtabmap database schema 0.24.0 is newer than realim knows" in db.warnings[0]
     with pytest.raises(ConvertError, match=r"older than realim reads"):
         RtabmapDatabase(copy("older.db", "UPDATE Admin SET version = '0.11.2';"))
     with pytest.raises(ConvertError, match=r"table Data lacks column\(s\) calibration"):

@@ -4,6 +4,7 @@ What rtabmap computes from depth and stores per node (Data.ground_cells / obstac
 writes databases and the converter that reads them share one definition.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -11,11 +12,23 @@ import numpy as np
 
 from realim.errors import ConvertError
 from realim.format.maps import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from realim.geometry import transform_points
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat
 
-__all__ = ["GridParams", "backproject", "cell_means", "grid_from_cells", "height_classes", "local_grid"]
+__all__ = [
+    "OBSTACLE_SHARE",
+    "GridParams",
+    "backproject",
+    "cell_means",
+    "grid_from_cells",
+    "height_classes",
+    "local_grid",
+    "local_grid_in_map",
+    "map_from_local_grids",
+]
 
 MAP_MARGIN_CELLS: Final = 5
+OBSTACLE_SHARE: Final = 0.5  # a cell is occupied when at least half the keyframes that saw it saw an obstacle
 
 
 @dataclass(frozen=True)
@@ -155,3 +168,25 @@ def local_grid(points_base: NDArrayFloat, p: GridParams) -> tuple[NDArrayF32, ND
     in_range = (r >= p.range_min_m) & ((r <= p.range_max_m) if p.range_max_m > 0 else True)
     ground, obstacle = height_classes(pts, p)
     return cell_means(pts[in_range & ground], p.cell_m), cell_means(pts[in_range & obstacle], p.cell_m)
+
+
+def local_grid_in_map(
+    T_map_base: NDArrayF64, ground_base: NDArrayFloat, obstacle_base: NDArrayFloat
+) -> tuple[NDArrayF64, NDArrayF64]:
+    """A keyframe's local grid placed in `map` at its pose: (G, 2) floor and (O, 2) obstacle cell xy, metres."""
+    return transform_points(T_map_base, ground_base)[:, :2], transform_points(T_map_base, obstacle_base)[:, :2]
+
+
+def map_from_local_grids(cells_map: Sequence[tuple[NDArrayFloat, NDArrayFloat]], cell_m: float) -> OccupancyGrid:
+    """rtabmap's assembled 2D map: every keyframe's local grid in `map` (`local_grid_in_map`), voted per cell.
+
+    Args:
+        cells_map: per keyframe, (G, 2) floor and (O, 2) obstacle cell xy in `map`, metres.
+        cell_m: cell size, metres.
+
+    Raises:
+        ConvertError: no cell at all.
+    """
+    ground = np.concatenate([np.reshape(g, (-1, 2)) for g, _ in cells_map] or [np.zeros((0, 2))])
+    obstacles = np.concatenate([np.reshape(o, (-1, 2)) for _, o in cells_map] or [np.zeros((0, 2))])
+    return grid_from_cells(ground, obstacles, cell_m, min_obstacle_share=OBSTACLE_SHARE)

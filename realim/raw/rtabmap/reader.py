@@ -1,9 +1,14 @@
 """Reading rtabmap databases, read-only (`mode=ro`): version and schema checks, nodes, links, optimised poses,
-the 2D map and keyframe data. A corrupt blob skips that node with a warning; the file is never written."""
+the 2D map, local grids and keyframe data. A corrupt blob skips that node with a warning; the file is never written.
+
+Columns are checked, not assumed from the version: one the converter needs (`REQUIRED_COLUMNS`) missing refuses
+the database, naming it; an optional one missing reads as NULL (with a warning where its schema should have it),
+so 0.17 to 0.23 and newer databases with the same core columns all read.
+"""
 
 import sqlite3
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -22,10 +27,10 @@ from realim.raw.rtabmap.codecs import (
     decode_transforms,
     uncompress_data,
 )
-from realim.raw.rtabmap.schema import REQUIRED_COLUMNS, check_supported, parse_version
+from realim.raw.rtabmap.schema import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, parse_version, version_warning
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayU8
 
-__all__ = ["Keyframe", "Links", "Nodes", "RtabmapDatabase"]
+__all__ = ["Keyframe", "Links", "LocalGrid", "Nodes", "RtabmapDatabase"]
 
 
 @dataclass(frozen=True)
@@ -56,12 +61,32 @@ class Keyframe:
         rgb: (H, W, 3) uint8 colour image, or None if not stored.
         depth_m: (h, w) float32 depth, metres (0 invalid); may be an integer factor smaller than rgb.
         calibration: its camera model(s).
+        depth_confidence: (h, w) uint8 confidence of each depth pixel, 0 (low) to 100 (high), where the camera
+            gives one (Data.depth_confidence, schema 0.22+), else None.
     """
 
     id: int
     rgb: NDArrayU8 | None
     depth_m: NDArrayF32
     calibration: list[Calibration]
+    depth_confidence: NDArrayU8 | None = None
+
+
+@dataclass(frozen=True)
+class LocalGrid:
+    """A node's local occupancy grid as rtabmap stores it: one point per cell, in that node's base frame.
+
+    Attributes:
+        id: node id.
+        ground_base: (G, 3) floor cell points, metres (x, y, z; extra channels dropped).
+        obstacle_base: (O, 3) obstacle cell points, metres.
+        cell_m: its cell size (Data.cell_size).
+    """
+
+    id: int
+    ground_base: NDArrayF32
+    obstacle_base: NDArrayF32
+    cell_m: float
 
 
 @dataclass(frozen=True)
@@ -102,14 +127,15 @@ class RtabmapDatabase:
         """Open and check it.
 
         Raises:
-            ConvertError: missing, not SQLite, not an rtabmap database, a schema version outside 0.17-0.21, or a
-                table without a column the converter reads.
+            ConvertError: missing, not SQLite, not an rtabmap database, a schema older than 0.17, or a table or
+                column the converter needs missing (named).
         """
         self.path = Path(path)
         if not self.path.is_file():
             msg = f"{self.path}: rtabmap database is missing"
             raise ConvertError(msg)
         self.warnings: list[str] = []
+        self.columns: dict[str, set[str]] = {}
         self.db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True)
         try:
             self.version_text, self.version = self._check()
@@ -122,25 +148,44 @@ class RtabmapDatabase:
             raise
 
     def _check(self) -> tuple[str, tuple[int, int, int]]:
-        """Admin.version and the columns the converter reads."""
-        tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        """Admin.version, the tables and columns the converter needs, and those it would like."""
+        tables = [r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
         if "Admin" not in tables:
             msg = f"{self.path}: not an rtabmap database (no Admin table)"
             raise ConvertError(msg)
-        row = self.db.execute("SELECT version FROM Admin").fetchone()
+        self.columns = {t: {r[1] for r in self.db.execute(f"PRAGMA table_info({t})")} for t in tables}
+        row = self.db.execute("SELECT version FROM Admin").fetchone() if "version" in self.columns["Admin"] else None
         text = str(row[0]) if row else ""
         version = parse_version(text, str(self.path))
-        check_supported(version, str(self.path))
+        if (newer := version_warning(version, str(self.path))) is not None:
+            self.warnings.append(newer)
         for table, needed in REQUIRED_COLUMNS.items():
-            have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
-            missing = [c for c in needed if c not in have]
-            if missing:
+            if table not in self.columns:
                 msg = (
-                    f"{self.path}: table {table} lacks column(s) {', '.join(missing)} of the rtabmap "
-                    f"{text} schema; the database is damaged"
+                    f"{self.path}: the rtabmap {text} database has no {table} table, which realim needs; it is damaged"
                 )
                 raise ConvertError(msg)
+            missing = [c for c in needed if c not in self.columns[table]]
+            if missing:
+                msg = (
+                    f"{self.path}: table {table} lacks column(s) {', '.join(missing)}, which realim needs "
+                    f"(rtabmap {text} schema); the database is damaged or not rtabmap's"
+                )
+                raise ConvertError(msg)
+        for col in OPTIONAL_COLUMNS:
+            if version >= col.since and col.name not in self.columns.get(col.table, set()):
+                self.warnings.append(
+                    f"{self.path.name}: the rtabmap {text} database lacks {col.table}.{col.name}; read as empty"
+                )
         return text, version
+
+    def has(self, table: str, column: str) -> bool:
+        """Whether the database has that column."""
+        return column in self.columns.get(table, set())
+
+    def _select(self, table: str, *names: str) -> str:
+        """A SELECT list of those columns, NULL for any the database lacks."""
+        return ", ".join(n if self.has(table, n) else f"NULL AS {n}" for n in names)
 
     def __enter__(self) -> Self:
         return self
@@ -164,6 +209,8 @@ class RtabmapDatabase:
     @property
     def parameters(self) -> dict[str, str]:
         """rtabmap parameters of the last Info row (`Group/Name` -> text); empty after an unclean shutdown."""
+        if not self.has("Info", "parameters"):
+            return {}
         rows = self._query("SELECT parameters FROM Info WHERE parameters IS NOT NULL ORDER BY rowid DESC LIMIT 1")
         if not rows:
             return {}
@@ -175,7 +222,9 @@ class RtabmapDatabase:
         return out
 
     def count(self, table: str) -> int:
-        """Row count of a table."""
+        """Row count of a table (0 for a table the database lacks)."""
+        if table not in self.columns:
+            return 0
         return int(_number(self._query(f"SELECT COUNT(*) FROM {table}")[0][0]))
 
     def nodes(self) -> Nodes:
@@ -204,7 +253,7 @@ class RtabmapDatabase:
 
     def optimized_poses(self) -> tuple[NDArrayInt, NDArrayF64] | None:
         """(N,) node ids and (N, 4, 4) map <- base poses of Admin.opt_*, or None when absent (unclean shutdown)."""
-        row = self._query("SELECT opt_ids, opt_poses FROM Admin")[0]
+        row = self._query(f"SELECT {self._select('Admin', 'opt_ids', 'opt_poses')} FROM Admin")[0]
         if row[0] is None or row[1] is None:
             return None
         try:
@@ -220,7 +269,8 @@ class RtabmapDatabase:
 
     def optimized_map(self) -> OccupancyGrid | None:
         """Admin.opt_map as a grid (int8, -1/0/100, row 0 = smallest y), or None when absent."""
-        row = self._query("SELECT opt_map, opt_map_x_min, opt_map_y_min, opt_map_resolution FROM Admin")[0]
+        cols = self._select("Admin", "opt_map", "opt_map_x_min", "opt_map_y_min", "opt_map_resolution")
+        row = self._query(f"SELECT {cols} FROM Admin")[0]
         if row[0] is None or not row[3]:
             return None
         try:
@@ -263,6 +313,8 @@ class RtabmapDatabase:
     def images(self, ids: NDArrayInt) -> Iterator[tuple[int, bytes]]:
         """(node id, colour image as stored: JPEG, or PNG) of those of the given nodes that have one."""
         for node_id in np.asarray(ids).tolist():
+            if not self.has("Data", "image"):
+                return
             rows = self._query("SELECT image FROM Data WHERE id = ? AND image IS NOT NULL", (int(node_id),))
             if not rows:
                 continue
@@ -273,20 +325,69 @@ class RtabmapDatabase:
 
     def keyframes(self, ids: NDArrayInt, *, with_rgb: bool = True) -> Iterator[Keyframe]:
         """The sensor data of the given nodes, one at a time; undecodable ones are skipped with a warning."""
+        image_col = self._select("Data", "image") if with_rgb else "NULL"
+        cols = f"{image_col}, {self._select('Data', 'depth', 'calibration', 'depth_confidence')}"
         for node_id in np.asarray(ids).tolist():
-            rows = self._query("SELECT image, depth, calibration FROM Data WHERE id = ?", (int(node_id),))
+            rows = self._query(f"SELECT {cols} FROM Data WHERE id = ?", (int(node_id),))
             if not rows or rows[0][1] is None or rows[0][2] is None:
                 self.warnings.append(f"rtabmap node {node_id}: no depth or calibration stored; node skipped")
                 continue
-            image, depth, calibration = rows[0]
+            image, depth, calibration, confidence = rows[0]
             try:
                 frame = Keyframe(
                     id=int(node_id),
-                    rgb=decode_image(_blob(image)) if (with_rgb and image is not None) else None,
+                    rgb=None if image is None else decode_image(_blob(image)),
                     depth_m=decode_depth(_blob(depth)),
                     calibration=decode_calibration(_blob(calibration)),
+                    depth_confidence=None if confidence is None else _confidence(_blob(confidence)),
                 )
             except CorruptBlobError as err:
                 self.warnings.append(f"rtabmap node {node_id}: {err}; node skipped")
                 continue
+            if frame.depth_confidence is not None and frame.depth_confidence.shape != frame.depth_m.shape:
+                self.warnings.append(
+                    f"rtabmap node {node_id}: depth confidence {frame.depth_confidence.shape} does not match depth "
+                    f"{frame.depth_m.shape}; confidence ignored"
+                )
+                frame = replace(frame, depth_confidence=None)
             yield frame
+
+    def local_grids(self, ids: NDArrayInt) -> Iterator[LocalGrid]:
+        """The local grids of those of the given nodes that have one (Data.ground_cells / obstacle_cells)."""
+        if not (self.has("Data", "ground_cells") and self.has("Data", "obstacle_cells")):
+            return
+        cols = self._select("Data", "ground_cells", "obstacle_cells", "cell_size")
+        for node_id in np.asarray(ids).tolist():
+            rows = self._query(f"SELECT {cols} FROM Data WHERE id = ?", (int(node_id),))
+            if not rows or (rows[0][0] is None and rows[0][1] is None) or not rows[0][2]:
+                continue
+            ground, obstacles, cell_m = rows[0]
+            try:
+                grid = LocalGrid(int(node_id), _cells(ground), _cells(obstacles), _number(cell_m))
+            except CorruptBlobError as err:
+                self.warnings.append(f"rtabmap node {node_id}: local grid {err}; grid skipped")
+                continue
+            yield grid
+
+
+def _confidence(blob: bytes) -> NDArrayU8:
+    """Data.depth_confidence: compressData2 of an 8UC1 image -> (h, w) uint8."""
+    data = uncompress_data(blob)
+    if data.dtype != np.uint8 or data.shape[2] != 1:
+        msg = f"depth confidence has type {data.dtype} x {data.shape[2]}, expected 8UC1"
+        raise CorruptBlobError(msg)
+    return np.ascontiguousarray(data[..., 0])
+
+
+def _cells(value: object) -> NDArrayF32:
+    """A local grid's cell list (compressData2, 1 x N, 2 to 7 float channels) -> (N, 3) x y z, or (0, 3)."""
+    if value is None:
+        return np.zeros((0, 3), np.float32)
+    data = uncompress_data(_blob(value))
+    if data.dtype != np.float32 or not 2 <= data.shape[2] <= 7:
+        msg = f"cells have type {data.dtype} x {data.shape[2]}, expected 2 to 7 float32 channels"
+        raise CorruptBlobError(msg)
+    pts = data.reshape(-1, data.shape[2])
+    xyz = np.zeros((pts.shape[0], 3), np.float32)
+    xyz[:, : min(3, pts.shape[1])] = pts[:, :3]
+    return xyz

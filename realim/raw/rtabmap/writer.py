@@ -1,4 +1,5 @@
-"""Writing rtabmap databases in rtabmap's own schema (0.20), as the Sim-IM rig's rtabmap node would.
+"""Writing rtabmap databases in rtabmap's own schemas (0.20, 0.22, 0.23: the one of the release named), as the
+Sim-IM rig's rtabmap node would.
 
 A clean shutdown writes Admin.opt_ids / opt_poses / opt_map and an Info row with the parameters; an unclean
 one (killed, crashed) leaves them out, exactly as rtabmap does.
@@ -17,7 +18,7 @@ import numpy as np
 from realim.format.maps import OccupancyGrid
 from realim.io import refuse_existing
 from realim.raw.rtabmap.codecs import compress_data, compress_string, encode_transform
-from realim.raw.rtabmap.schema import SCHEMA_0_20
+from realim.raw.rtabmap.schema import SchemaGeneration, parse_version, schema_sql
 from realim.typing import NDArrayF64
 
 __all__ = ["LinkType", "NodeRecord", "RtabmapWriter"]
@@ -57,6 +58,8 @@ class NodeRecord:
         view_point_m: (3,) where the grid was seen from, in base.
         velocity: (6,) vx vy vz vroll vpitch vyaw at the node, m/s and rad/s.
         weight: node weight (-1 intermediate).
+        depth_confidence: compressData2 of the (h, w) 8UC1 depth confidence (0-100), or None; stored by 0.22+
+            schemas only.
     """
 
     id: int
@@ -72,6 +75,7 @@ class NodeRecord:
     view_point_m: tuple[float, float, float]
     velocity: tuple[float, float, float, float, float, float]
     weight: int = 0
+    depth_confidence: bytes | None = None
 
 
 def _utc(stamp_s: float) -> str:
@@ -85,15 +89,17 @@ class RtabmapWriter:
     """
 
     def __init__(self, path: Path, version: str) -> None:
-        """Create the database with the 0.20 schema and Admin.version.
+        """Create the database with the schema release `version` writes, and Admin.version.
 
         Raises:
             OutputExistsError: the file exists already.
+            ConvertError: `version` is not an rtabmap version.
         """
         self.path = Path(path)
+        self.generation = SchemaGeneration.of(parse_version(version, "rtabmap writer"))
         refuse_existing(self.path)
         self.db = sqlite3.connect(self.path)
-        self.db.executescript("PRAGMA journal_mode=MEMORY; PRAGMA synchronous=OFF;" + SCHEMA_0_20)
+        self.db.executescript("PRAGMA journal_mode=MEMORY; PRAGMA synchronous=OFF;" + schema_sql(self.generation))
         self.db.execute("INSERT INTO Admin(version) VALUES (?)", (version,))
 
     def __enter__(self) -> Self:
@@ -120,19 +126,20 @@ class RtabmapWriter:
                 np.asarray(node.velocity, dtype="<f4").tobytes(),
             ),
         )
+        values: dict[str, object] = {
+            "id": node.id,
+            "image": node.image,
+            "depth": node.depth,
+            "calibration": node.calibration,
+            "ground_cells": node.ground_cells,
+            "obstacle_cells": node.obstacle_cells,
+            "cell_size": node.cell_size_m,
+            **dict(zip(("view_point_x", "view_point_y", "view_point_z"), node.view_point_m, strict=True)),
+        }
+        if self.generation is not SchemaGeneration.V0_20:  # upstream binds the column from 0.22 on (NULL if none)
+            values["depth_confidence"] = node.depth_confidence
         self.db.execute(
-            "INSERT INTO Data(id, image, depth, calibration, ground_cells, obstacle_cells, cell_size, view_point_x, "
-            "view_point_y, view_point_z) VALUES (?,?,?,?,?,?,?,?,?,?)",
-            (
-                node.id,
-                node.image,
-                node.depth,
-                node.calibration,
-                node.ground_cells,
-                node.obstacle_cells,
-                node.cell_size_m,
-                *node.view_point_m,
-            ),
+            f"INSERT INTO Data({', '.join(values)}) VALUES ({','.join('?' * len(values))})", tuple(values.values())
         )
         # The trigger stamps the wall clock; write the simulated processing time so outputs are reproducible.
         self.db.execute("UPDATE Node SET time_enter = ? WHERE id = ?", (_utc(processed_s), node.id))
@@ -171,6 +178,9 @@ class RtabmapWriter:
         memory: tuple[int, int],
     ) -> None:
         """End as a clean shutdown: optimised poses and map into Admin, an Info row with the parameters.
+
+        A 0.23 database's Admin.dictionary_index stays NULL, as upstream leaves it unless `Kp/FlannIndexSaved`
+        (default false) saves the vocabulary's FLANN index in a localisation session.
 
         Args:
             opt_ids: (N,) node ids of the optimised graph.
