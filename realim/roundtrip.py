@@ -20,7 +20,7 @@ from scipy import ndimage
 
 from realim.benchmark.metrics import path_errors, pose_errors
 from realim.format.maps import OccupancyGrid
-from realim.format.sequence import Sequence, read_sequence
+from realim.format.sequence import Sequence, read_complete_sequence
 from realim.format.skeleton import JOINT_NAMES, ROOT
 from realim.geometry import interpolate_poses, wrap_angle, yaw_of
 from realim.typing import NDArrayF64
@@ -127,7 +127,7 @@ def compare(converted: Sequence, truth: Sequence) -> Accuracy:
 
 def compare_folders(converted: Path, truth: Path) -> Accuracy:
     """`compare` of two sequence folders."""
-    return compare(read_sequence(converted), read_sequence(truth))
+    return compare(read_complete_sequence(converted), read_complete_sequence(truth))
 
 
 def raw_roundtrip(out: Path, config: "SynthConfig", raw: "RawConfig", *, progress: bool = False) -> dict[str, Accuracy]:

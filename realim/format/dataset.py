@@ -1,6 +1,9 @@
-"""A dataset: a folder of canonical sequences, `dataset.json` and split files under `splits/`."""
+"""A dataset: a folder of canonical sequences, `dataset.json`, split files under `splits/` and, from format v1.1,
+environments shared by the sequences of a building under `environments/`."""
 
 import contextlib
+import dataclasses
+import hashlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -8,7 +11,17 @@ from typing import Any, Final
 
 from realim import __version__
 from realim.errors import FormatError
-from realim.format.sequence import MANIFEST, Sequence, SequenceReader, write_sequence_files
+from realim.format.cloud import PointCloud
+from realim.format.environment import (
+    ENVIRONMENT_FILE,
+    ENVIRONMENTS,
+    ENVIRONMENTS_DIR,
+    Environment,
+    EnvironmentReader,
+    write_environment,
+)
+from realim.format.maps import OccupancyGrid
+from realim.format.sequence import MANIFEST, SequenceData, SequenceReader, write_sequence_files
 from realim.io import atomic_dir, read_json, sha256_file, write_json
 from realim.schema import first_schema_error
 
@@ -16,8 +29,10 @@ __all__ = [
     "DATASET_FILE",
     "DATASET_FORMAT",
     "FORMAT_VERSION",
+    "READ_VERSIONS",
     "SPLITS_DIR",
     "SPLIT_FORMAT",
+    "SPLIT_VERSION",
     "DatasetBuilder",
     "DatasetReader",
     "Split",
@@ -27,7 +42,10 @@ __all__ = [
 
 DATASET_FORMAT: Final = "realim-dataset"
 SPLIT_FORMAT: Final = "realim-split"
-FORMAT_VERSION: Final = 1
+FORMAT_VERSION: Final = 1.1
+V1: Final = 1  # what a dataset states when it shares no environment
+READ_VERSIONS: Final = (V1, FORMAT_VERSION)
+SPLIT_VERSION: Final = 1
 DATASET_FILE: Final = "dataset.json"
 SPLITS_DIR: Final = "splits"
 
@@ -59,7 +77,7 @@ class Split:
         """The split file's content."""
         return {
             "format": SPLIT_FORMAT,
-            "format_version": FORMAT_VERSION,
+            "format_version": SPLIT_VERSION,
             "name": self.name,
             "description": self.description,
             "sets": {k: list(v) for k, v in self.sets.items()},
@@ -73,38 +91,125 @@ class Split:
         )
 
 
+def _environment_digest(building: str, grid: OccupancyGrid, cloud: PointCloud | None) -> str:
+    """sha256 of an environment's content (building, map cells and placement, cloud points and colours)."""
+    h = hashlib.sha256(f"{building}|{grid.resolution_m!r}|{grid.origin_xy_m!r}|{grid.shape}".encode())
+    h.update(grid.data.tobytes())
+    if cloud is not None:
+        h.update(cloud.points_map.astype("<f4").tobytes())
+        h.update(cloud.colors.astype("u1").tobytes())
+    return h.hexdigest()
+
+
 @dataclass
 class DatasetBuilder:
-    """Collects sequences and splits into a dataset folder under construction (see `dataset_writer`)."""
+    """Collects sequences, shared environments and splits into a dataset folder under construction (see
+    `dataset_writer`).
+
+    Attributes:
+        share_environments: store each distinct (building, map, cloud) once under `environments/` and let its
+            sequences refer to it, instead of a copy in every sequence folder.
+    """
 
     folder: Path
     name: str
     version: str = "1.0.0"
     description: str = ""
     source: dict[str, Any] = field(default_factory=dict)
+    share_environments: bool = False
     entries: list[dict[str, Any]] = field(default_factory=list)
     splits: list[Split] = field(default_factory=list)
+    environments: dict[str, dict[str, Any]] = field(default_factory=dict)  # id -> dataset.json entry
+    _digests: dict[str, str] = field(default_factory=dict, repr=False)  # content digest -> environment id
 
-    def add(self, seq: Sequence) -> None:
-        """Write one sequence into the dataset.
+    def add_environment(self, env: Environment) -> None:
+        """Store a building's environment once; sequences added with `environment=env.id` refer to it.
 
         Raises:
-            ValueError: the sequence id is in the dataset already.
+            ValueError: the id is in the dataset already.
         """
-        if any(e["id"] == seq.meta.id for e in self.entries):
-            msg = f"dataset '{self.name}': sequence id '{seq.meta.id}' is used twice"
+        if env.id in self.environments:
+            msg = f"dataset '{self.name}': environment id '{env.id}' is used twice"
             raise ValueError(msg)
-        folder = self.folder / seq.meta.id
+        folder = self.folder / ENVIRONMENTS_DIR / env.id
+        folder.mkdir(parents=True)
+        write_environment(env, folder)
+        self.environments[env.id] = {
+            "building": env.building,
+            "manifest_sha256": sha256_file(folder / ENVIRONMENT_FILE),
+        }
+        self._digests[_environment_digest(env.building, env.grid, env.cloud)] = env.id
+
+    def add(self, seq: SequenceData) -> None:
+        """Write one sequence into the dataset (referring to its shared environment where it names one, or,
+        with `share_environments`, to the stored one of identical content, stored first if new).
+
+        Raises:
+            ValueError: the sequence id is in the dataset already, or the sequence names an environment the
+                dataset does not hold or whose map or cloud differ from the sequence's.
+        """
+        folder = self._new_folder(seq.meta.id)
+        if seq.environment is None and self.share_environments:
+            seq = dataclasses.replace(seq, environment=self._shared_id(seq))
+        sha = None if seq.environment is None else self._environment_sha256(seq)
         folder.mkdir()
-        manifest = write_sequence_files(seq, folder)
+        self._record(write_sequence_files(seq, folder, environment_sha256=sha))
+
+    def _shared_id(self, seq: SequenceData) -> str:
+        """The stored environment with the sequence's content, stored now (id: building, or building.k) if new."""
+        building = seq.meta.building
+        digest = _environment_digest(building, seq.grid, seq.cloud)
+        if digest not in self._digests:
+            taken = sum(e["building"] == building for e in self.environments.values())
+            env_id = building if taken == 0 else f"{building}.{taken + 1}"
+            self.add_environment(Environment(id=env_id, building=building, grid=seq.grid, cloud=seq.cloud))
+        return self._digests[digest]
+
+    def _environment_sha256(self, seq: SequenceData) -> str:
+        """sha256 of the environment.json a sequence refers to, after checking the sequence holds its content."""
+        entry = self.environments.get(str(seq.environment))
+        if entry is None:
+            msg = (
+                f"sequence '{seq.meta.id}' refers to environment '{seq.environment}', which dataset '{self.name}' "
+                f"does not hold (has {', '.join(self.environments) or 'none'}); add_environment it first"
+            )
+            raise ValueError(msg)
+        if self._digests.get(_environment_digest(seq.meta.building, seq.grid, seq.cloud)) != seq.environment:
+            msg = (
+                f"sequence '{seq.meta.id}' (building '{seq.meta.building}') refers to environment "
+                f"'{seq.environment}' of building '{entry['building']}', but its map or cloud differ from it"
+            )
+            raise ValueError(msg)
+        return str(entry["manifest_sha256"])
+
+    def adopt(self, sequence: Path) -> None:
+        """Move a complete sequence folder (as `write_sequence` writes it) into the dataset, under its id.
+
+        Raises:
+            FormatError: `sequence` is not a sequence folder.
+            ValueError: its id is in the dataset already.
+        """
+        manifest = SequenceReader(sequence).manifest
+        sequence.rename(self._new_folder(manifest["id"]))
+        self._record(manifest)
+
+    def _new_folder(self, seq_id: str) -> Path:
+        """The folder of a sequence not yet in the dataset."""
+        if any(e["id"] == seq_id for e in self.entries):
+            msg = f"dataset '{self.name}': sequence id '{seq_id}' is used twice"
+            raise ValueError(msg)
+        return self.folder / seq_id
+
+    def _record(self, manifest: dict[str, Any]) -> None:
+        """Add the dataset.json entry of a sequence written into the dataset, from its manifest."""
         self.entries.append(
             {
-                "id": seq.meta.id,
-                "path": seq.meta.id,
-                "building": seq.meta.building,
-                "actor": seq.meta.actor,
+                "id": manifest["id"],
+                "path": manifest["id"],
+                "building": manifest["building"],
+                "actor": manifest["actor"],
                 "duration_s": manifest["time"]["duration_s"],
-                "manifest_sha256": sha256_file(folder / MANIFEST),
+                "manifest_sha256": sha256_file(self.folder / manifest["id"] / MANIFEST),
             }
         )
 
@@ -133,7 +238,7 @@ class DatasetBuilder:
             self.folder / DATASET_FILE,
             {
                 "format": DATASET_FORMAT,
-                "format_version": FORMAT_VERSION,
+                "format_version": FORMAT_VERSION if self.environments else V1,
                 "name": self.name,
                 "version": self.version,
                 "description": self.description,
@@ -141,6 +246,7 @@ class DatasetBuilder:
                 "source": self.source,
                 "sequences": self.entries,
                 "splits": split_index,
+                **({"environments": dict(sorted(self.environments.items()))} if self.environments else {}),
             },
         )
 
@@ -172,6 +278,13 @@ class DatasetReader:
         if not isinstance(self.manifest, dict) or self.manifest.get("format") != DATASET_FORMAT:
             msg = f"{self.path / DATASET_FILE}: field 'format' must be '{DATASET_FORMAT}'"
             raise FormatError(msg)
+        version = self.manifest.get("format_version")
+        if isinstance(version, bool) or version not in READ_VERSIONS:
+            msg = (
+                f"{self.path / DATASET_FILE}: format_version {version!r} is not supported by realim {__version__} "
+                f"(reads {', '.join(map(str, READ_VERSIONS))})"
+            )
+            raise FormatError(msg)
 
     @property
     def name(self) -> str:
@@ -191,14 +304,31 @@ class DatasetReader:
         """
         for entry in self.manifest["sequences"]:
             if entry["id"] == seq_id:
-                return SequenceReader(self.path / entry["path"])
+                return SequenceReader(self.path / entry["path"], environments=self.path / ENVIRONMENTS_DIR)
         msg = f"{self.path}: no sequence '{seq_id}' (has {', '.join(self.sequence_ids)})"
         raise FormatError(msg)
 
     def sequences(self) -> Iterator[SequenceReader]:
         """Readers for every sequence, in dataset order."""
         for entry in self.manifest["sequences"]:
-            yield SequenceReader(self.path / entry["path"])
+            yield SequenceReader(self.path / entry["path"], environments=self.path / ENVIRONMENTS_DIR)
+
+    @property
+    def environment_ids(self) -> list[str]:
+        """Ids of the environments the dataset shares between sequences (none before format v1.1)."""
+        return list(self.manifest.get("environments", {}))
+
+    def environment(self, env_id: str) -> EnvironmentReader:
+        """The reader of one shared environment (opened once per process, see `ENVIRONMENTS`).
+
+        Raises:
+            FormatError: no such environment, or it changed since the dataset was written.
+        """
+        entry = self.manifest.get("environments", {}).get(env_id)
+        if entry is None:
+            msg = f"{self.path}: no environment '{env_id}' (has {', '.join(self.environment_ids) or 'none'})"
+            raise FormatError(msg)
+        return ENVIRONMENTS.open(self.path / ENVIRONMENTS_DIR / env_id, str(entry["manifest_sha256"]))
 
     @property
     def split_names(self) -> list[str]:

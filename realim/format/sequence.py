@@ -1,4 +1,9 @@
-"""The canonical sequence, format v1: records, writer and reader (docs/format.md is the specification)."""
+"""The canonical sequence, format v1.1: records, writer and reader (docs/format.md is the specification).
+
+v1.1 adds, backwards compatibly, sequences without a robot track or without a point cloud (`absent` in the
+manifest) and sequences that refer to an environment stored once per dataset (`environment`); a writer states
+1.1 only when a sequence uses one of these, so every other sequence stays a v1 sequence older readers read.
+"""
 
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum, unique
@@ -11,10 +16,23 @@ import numpy as np
 from realim import __version__
 from realim.errors import FormatError
 from realim.format.camera import MountedCamera
+from realim.format.cloud import PointCloud, read_cloud, write_cloud
+from realim.format.environment import (
+    CLOUD_FILE,
+    ENVIRONMENTS,
+    ENVIRONMENTS_DIR,
+    MAP_PGM,
+    MAP_YAML,
+    EnvironmentReader,
+    cloud_description,
+    file_records,
+    map_record,
+    write_environment_files,
+)
 from realim.format.keyframes import KEYFRAMES_DIR, Camera, Keyframe, find_keyframes
-from realim.format.maps import OccupancyGrid, read_map, write_map
+from realim.format.maps import OccupancyGrid, read_map
 from realim.format.skeleton import JOINT_NAMES, LAYOUT_NAME, NUM_JOINTS, ROOT
-from realim.io import atomic_dir, read_json, read_npz, sha256_file, write_json, write_npz
+from realim.io import atomic_dir, read_json, read_npz, write_json, write_npz
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayU8
 
 __all__ = [
@@ -26,18 +44,23 @@ __all__ = [
     "MANIFEST",
     "MAP_PGM",
     "MAP_YAML",
+    "READ_VERSIONS",
     "ROBOT_FILE",
     "HumanTrack",
+    "Part",
     "PointCloud",
     "PoseSource",
     "RobotTrack",
     "Sequence",
+    "SequenceData",
     "SequenceMeta",
     "SequenceReader",
     "Style",
     "array_descriptions",
+    "data_files",
     "manifest_of",
     "read_cloud",
+    "read_complete_sequence",
     "read_sequence",
     "write_cloud",
     "write_sequence",
@@ -45,14 +68,21 @@ __all__ = [
 ]
 
 FORMAT_NAME: Final = "realim-sequence"
-FORMAT_VERSION: Final = 1
+FORMAT_VERSION: Final = 1.1
+V1: Final = 1  # what a sequence states when it uses nothing v1.1 added
+READ_VERSIONS: Final = (V1, FORMAT_VERSION)
 MANIFEST: Final = "sequence.json"
 HUMAN_FILE: Final = "human.npz"
 ROBOT_FILE: Final = "robot.npz"
-MAP_YAML: Final = "map.yaml"
-MAP_PGM: Final = "map.pgm"
-CLOUD_FILE: Final = "cloud.ply"
-DATA_FILES: Final = (HUMAN_FILE, ROBOT_FILE, MAP_YAML, MAP_PGM, CLOUD_FILE)
+DATA_FILES: Final = (HUMAN_FILE, ROBOT_FILE, MAP_YAML, MAP_PGM, CLOUD_FILE)  # a v1 sequence's data files
+
+
+@unique
+class Part(StrEnum):
+    """The parts a v1.1 sequence may go without (listed in the manifest's `absent`)."""
+
+    ROBOT = "robot"  # path-only public data sets record no robot
+    CLOUD = "cloud"  # floor-plan-only buildings have a map but no point cloud
 
 
 @unique
@@ -135,19 +165,6 @@ class RobotTrack:
 
 
 @dataclass(frozen=True)
-class PointCloud:
-    """Environment point cloud.
-
-    Attributes:
-        points_map: (P, 3) float32 points in `map`, metres.
-        colors: (P, 3) uint8 RGB.
-    """
-
-    points_map: NDArrayF32
-    colors: NDArrayU8
-
-
-@dataclass(frozen=True)
 class SequenceMeta:
     """What a sequence manifest records besides checksums and array descriptions.
 
@@ -177,15 +194,54 @@ class SequenceMeta:
 
 
 @dataclass(frozen=True)
-class Sequence:
-    """A canonical sequence held in memory."""
+class SequenceData:
+    """Any canonical sequence held in memory (format v1.1: the robot track and the cloud may be absent).
+
+    Importers of data recorded without a robot, or of buildings known only by a floor plan, build this with
+    `robot=None` or `cloud=None`; `write_sequence` and `DatasetBuilder.add` write it as it is.
+
+    Attributes:
+        meta: what the manifest records.
+        human: the person's track.
+        robot: the robot's track, or None for data recorded without a robot (path-only public data sets).
+        grid: the global occupancy map.
+        cloud: the environment point cloud, or None for a building known only by its floor plan.
+        keyframes: keyframe images for the viewer.
+        environment: id of the dataset's shared environment the grid and cloud are (see
+            `realim.format.dataset.DatasetBuilder.add_environment`), or None when the sequence stores its own.
+    """
 
     meta: SequenceMeta
     human: HumanTrack
-    robot: RobotTrack
+    robot: RobotTrack | None
     grid: OccupancyGrid
-    cloud: PointCloud
+    cloud: PointCloud | None
     keyframes: tuple[Keyframe, ...] = ()
+    environment: str | None = None
+
+    @property
+    def absent(self) -> tuple[Part, ...]:
+        """The optional parts the sequence goes without, in `Part` order."""
+        held = {Part.ROBOT: self.robot is not None, Part.CLOUD: self.cloud is not None}
+        return tuple(part for part in Part if not held[part])
+
+
+@dataclass(frozen=True)
+class Sequence(SequenceData):
+    """A sequence with every part, robot track and point cloud included (what the simulator and the converter
+    make, and what code that needs a robot takes).
+
+    Raises:
+        ValueError: built without a robot track or a cloud (use `SequenceData` for those).
+    """
+
+    robot: RobotTrack
+    cloud: PointCloud
+
+    def __post_init__(self) -> None:
+        if self.robot is None or self.cloud is None:
+            msg = f"sequence '{self.meta.id}': a Sequence holds a robot and a cloud; use SequenceData without them"
+            raise ValueError(msg)
 
 
 def _rate_hz(t: NDArrayF64) -> float:
@@ -193,11 +249,11 @@ def _rate_hz(t: NDArrayF64) -> float:
     return float(1.0 / np.median(np.diff(t))) if t.size > 1 else 0.0
 
 
-def array_descriptions(seq: Sequence) -> dict[str, dict[str, Any]]:
-    """Shape, dtype, frame, unit and layout of every stored array, as the manifest records them."""
-    n, m, p = seq.human.t.size, seq.robot.t.size, seq.cloud.points_map.shape[0]
+def array_descriptions(seq: SequenceData) -> dict[str, dict[str, Any]]:
+    """Shape, dtype, frame, unit and layout of every array the sequence's own files store."""
+    n = seq.human.t.size
     stamp = {"unit": "s", "meaning": "header stamp, seconds since the Unix epoch"}
-    return {
+    out: dict[str, dict[str, Any]] = {
         "human.npz:t": {"shape": [n], "dtype": "float64", **stamp},
         "human.npz:joints": {
             "shape": [n, NUM_JOINTS, 3],
@@ -208,21 +264,56 @@ def array_descriptions(seq: Sequence) -> dict[str, dict[str, Any]]:
         },
         "human.npz:conf": {"shape": [n, NUM_JOINTS], "dtype": "float32", "unit": "1", "layout": LAYOUT_NAME},
         "human.npz:interpolated": {"shape": [n], "dtype": "bool", "meaning": "frame filled across a gap"},
-        "robot.npz:t": {"shape": [m], "dtype": "float64", **stamp},
-        "robot.npz:T_map_base": {"shape": [m, 4, 4], "dtype": "float64", "frame": "map<-base_link", "unit": "m"},
-        "robot.npz:source": {"shape": [m], "dtype": "uint8", "meaning": {s.name.lower(): int(s) for s in PoseSource}},
-        "cloud.ply:vertex": {"shape": [p, 3], "dtype": "float32", "frame": "map", "unit": "m", "colors": "uint8 rgb"},
     }
+    if seq.robot is not None:
+        m = seq.robot.t.size
+        out |= {
+            "robot.npz:t": {"shape": [m], "dtype": "float64", **stamp},
+            "robot.npz:T_map_base": {"shape": [m, 4, 4], "dtype": "float64", "frame": "map<-base_link", "unit": "m"},
+            "robot.npz:source": {
+                "shape": [m],
+                "dtype": "uint8",
+                "meaning": {s.name.lower(): int(s) for s in PoseSource},
+            },
+        }
+    if seq.cloud is not None and seq.environment is None:  # a shared cloud is described by its environment
+        out[f"{CLOUD_FILE}:vertex"] = cloud_description(seq.cloud)
+    return out
 
 
-def manifest_of(seq: Sequence, files: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The sequence.json content for a sequence whose data files have the given checksums."""
+def data_files(manifest: dict[str, Any]) -> list[str]:
+    """The data files a sequence folder must hold, by what its manifest says it has (v1: all five)."""
+    absent = manifest.get("absent", [])
+    shared = "environment" in manifest
+    return [
+        name
+        for name, needed in (
+            (HUMAN_FILE, True),
+            (ROBOT_FILE, Part.ROBOT not in absent),
+            (MAP_YAML, not shared),
+            (MAP_PGM, not shared),
+            (CLOUD_FILE, not shared and Part.CLOUD not in absent),
+        )
+        if needed
+    ]
+
+
+def manifest_of(
+    seq: SequenceData, files: dict[str, dict[str, Any]], *, environment_sha256: str | None = None
+) -> dict[str, Any]:
+    """The sequence.json content for a sequence whose data files have the given checksums.
+
+    Args:
+        seq: the sequence.
+        files: `{name: {sha256, bytes}}` of the files in its folder.
+        environment_sha256: sha256 of the shared environment's environment.json (when `seq.environment` is set).
+    """
     t = seq.human.t
-    x0, x1, y0, y1 = seq.grid.extent_m
     meta = seq.meta
+    uses_v1_1 = bool(seq.absent) or seq.environment is not None
     return {
         "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if uses_v1_1 else V1,
         "id": meta.id,
         "building": meta.building,
         "actor": meta.actor,
@@ -230,7 +321,16 @@ def manifest_of(seq: Sequence, files: dict[str, dict[str, Any]]) -> dict[str, An
         "description": meta.description,
         "styles": list(meta.styles),
         "time": {"start": float(t[0]), "end": float(t[-1]), "duration_s": float(t[-1] - t[0])},
-        "rates_hz": {"human": round(_rate_hz(t), 6), "robot": round(_rate_hz(seq.robot.t), 6)},
+        "rates_hz": {
+            "human": round(_rate_hz(t), 6),
+            "robot": 0.0 if seq.robot is None else round(_rate_hz(seq.robot.t), 6),
+        },
+        **({"absent": [part.value for part in seq.absent]} if seq.absent else {}),
+        **(
+            {"environment": {"id": seq.environment, "manifest_sha256": environment_sha256}}
+            if seq.environment is not None
+            else {}
+        ),
         "conventions": {
             "world_frame": "map",
             "up_axis": "+z",
@@ -243,12 +343,7 @@ def manifest_of(seq: Sequence, files: dict[str, dict[str, Any]]) -> dict[str, An
             "missing_joint": "NaN coordinates with confidence 0",
         },
         "joints_present": list(meta.joints_present),
-        "map": {
-            "resolution_m": seq.grid.resolution_m,
-            "width": seq.grid.shape[1],
-            "height": seq.grid.shape[0],
-            "extent_m": {"x_min": x0, "x_max": x1, "y_min": y0, "y_max": y1},
-        },
+        "map": map_record(seq.grid),
         "arrays": array_descriptions(seq),
         "files": files,
         "source": meta.source,
@@ -258,84 +353,27 @@ def manifest_of(seq: Sequence, files: dict[str, dict[str, Any]]) -> dict[str, An
     }
 
 
-def write_cloud(path: Path, cloud: PointCloud) -> None:
-    """Write a coloured cloud as binary PLY (float32 xyz, uint8 rgb)."""
-    import open3d as o3d  # slow import, kept off the CLI's start-up path
+def write_sequence_files(seq: SequenceData, folder: Path, *, environment_sha256: str | None = None) -> dict[str, Any]:
+    """Write a sequence's files into an existing empty folder; returns the manifest written.
 
-    pcd = o3d.t.geometry.PointCloud()
-    pcd.point.positions = o3d.core.Tensor.from_numpy(np.ascontiguousarray(cloud.points_map, dtype=np.float32))
-    pcd.point.colors = o3d.core.Tensor.from_numpy(np.ascontiguousarray(cloud.colors, dtype=np.uint8))
-    if not o3d.t.io.write_point_cloud(path, pcd, write_ascii=False):
-        msg = f"{path}: open3d could not write the point cloud"
-        raise FormatError(msg)
+    A sequence without a robot or a cloud writes no robot.npz or cloud.ply; one that refers to a shared
+    environment writes no map or cloud (a dataset writer stores the environment once: `DatasetBuilder`).
 
-
-# The layout write_cloud produces: one vertex element of float x, y, z and uchar red, green, blue.
-_CANONICAL_PLY_PROPERTIES: Final = tuple(f"property float {c}" for c in "xyz") + tuple(
-    f"property uchar {c}" for c in ("red", "green", "blue")
-)
-_CANONICAL_PLY_VERTEX: Final = np.dtype([("xyz", "<f4", (3,)), ("rgb", "u1", (3,))])
-
-
-def _read_canonical_ply(raw: bytes) -> PointCloud | None:
-    """The cloud of a PLY in the canonical binary layout, read with numpy; None for any other layout.
-
-    open3d takes most of a second to import; viewers and scorers read clouds on their start-up path.
-    """
-    end = raw.find(b"end_header\n")
-    if end < 0:
-        return None
-    lines = [line.strip() for line in raw[:end].decode("ascii", "replace").splitlines()]
-    elements = [line.split() for line in lines if line.startswith("element")]
-    properties = tuple(line for line in lines if line.startswith("property"))
-    if (
-        "format binary_little_endian 1.0" not in lines
-        or len(elements) != 1
-        or elements[0][:2] != ["element", "vertex"]
-        or properties != _CANONICAL_PLY_PROPERTIES
-    ):
-        return None
-    count = int(elements[0][2]) if len(elements[0]) == 3 and elements[0][2].isdigit() else -1
-    start = end + len(b"end_header\n")
-    if count < 0 or len(raw) - start < count * _CANONICAL_PLY_VERTEX.itemsize:
-        return None  # malformed or truncated: open3d's reader reports it
-    vertices = np.frombuffer(raw, dtype=_CANONICAL_PLY_VERTEX, count=count, offset=start)
-    return PointCloud(points_map=vertices["xyz"].copy(), colors=vertices["rgb"].copy())
-
-
-def read_cloud(path: Path) -> PointCloud:
-    """Read a PLY point cloud with colours (the canonical layout with numpy, any other with open3d).
+    Args:
+        seq: the sequence.
+        folder: the empty sequence folder.
+        environment_sha256: sha256 of the shared environment's environment.json, needed when `seq.environment`
+            is set.
 
     Raises:
-        FormatError: missing, unreadable, or without float xyz.
+        ValueError: the sequence refers to a shared environment but no `environment_sha256` is given.
     """
-    if not path.is_file():
-        msg = f"{path}: file is missing"
-        raise FormatError(msg)
-    raw = path.read_bytes()
-    if raw[:3] != b"ply":
-        msg = f"{path}: not a PLY file (magic {raw[:3]!r})"
-        raise FormatError(msg)
-    if (canonical := _read_canonical_ply(raw)) is not None:
-        return canonical
-    import open3d as o3d  # slow import, only for PLY layouts realim does not write
-
-    pcd = o3d.t.io.read_point_cloud(path)
-    if "positions" not in pcd.point:
-        msg = f"{path}: PLY has no readable vertex x, y, z"
-        raise FormatError(msg)
-    points = pcd.point.positions.numpy().astype(np.float32, copy=False)
-    if "colors" in pcd.point:
-        colors = pcd.point.colors.numpy()
-        if colors.dtype != np.uint8:  # open3d hands back floats in [0, 1] for float colour properties
-            colors = np.clip(np.round(colors * 255.0), 0, 255).astype(np.uint8)
-    else:
-        colors = np.full(points.shape, 200, dtype=np.uint8)
-    return PointCloud(points_map=points, colors=colors)
-
-
-def write_sequence_files(seq: Sequence, folder: Path) -> dict[str, Any]:
-    """Write a sequence's files into an existing empty folder; returns the manifest written."""
+    if seq.environment is not None and environment_sha256 is None:
+        msg = (
+            f"sequence '{seq.meta.id}' refers to the shared environment '{seq.environment}': write it with a "
+            "dataset writer holding that environment (DatasetBuilder.add_environment), or set environment=None"
+        )
+        raise ValueError(msg)
     h, r = seq.human, seq.robot
     write_npz(
         folder / HUMAN_FILE,
@@ -346,36 +384,50 @@ def write_sequence_files(seq: Sequence, folder: Path) -> dict[str, Any]:
             "interpolated": h.interpolated.astype(bool),
         },
     )
-    write_npz(
-        folder / ROBOT_FILE,
-        {
-            "t": r.t.astype(np.float64),
-            "T_map_base": r.T_map_base.astype(np.float64),
-            "source": r.source.astype(np.uint8),
-        },
-    )
-    write_map(seq.grid, folder / MAP_YAML, image_name=MAP_PGM)
-    write_cloud(folder / CLOUD_FILE, seq.cloud)
+    names = [HUMAN_FILE]
+    if r is not None:
+        write_npz(
+            folder / ROBOT_FILE,
+            {
+                "t": r.t.astype(np.float64),
+                "T_map_base": r.T_map_base.astype(np.float64),
+                "source": r.source.astype(np.uint8),
+            },
+        )
+        names.append(ROBOT_FILE)
+    if seq.environment is None:
+        names += write_environment_files(seq.grid, seq.cloud, folder)
     if seq.keyframes:
         (folder / KEYFRAMES_DIR).mkdir()
     for keyframe in seq.keyframes:
         (folder / keyframe.name).write_bytes(keyframe.jpeg)
-    names = [*DATA_FILES, *(k.name for k in seq.keyframes)]
-    files = {name: {"sha256": sha256_file(folder / name), "bytes": (folder / name).stat().st_size} for name in names}
-    manifest = manifest_of(seq, files)
+    files = file_records(folder, [*names, *(k.name for k in seq.keyframes)])
+    manifest = manifest_of(seq, files, environment_sha256=environment_sha256)
     write_json(folder / MANIFEST, manifest)
     return manifest
 
 
-def write_sequence(seq: Sequence, out: Path) -> Path:
+def write_sequence(seq: SequenceData, out: Path) -> Path:
     """Write a canonical sequence folder atomically (aside, then renamed).
+
+    A sequence with or without a robot track and a cloud (`Sequence.robot`, `Sequence.cloud` None) is written
+    as it is; one referring to a shared environment needs a dataset writer (`realim.format.dataset`).
 
     Raises:
         OutputExistsError: `out` exists already.
+        ValueError: the sequence refers to a shared environment.
     """
     with atomic_dir(out) as tmp:
         write_sequence_files(seq, tmp)
     return out
+
+
+def _dataset_root(folder: Path) -> Path | None:
+    """The nearest folder above a sequence folder that holds a dataset.json, or None."""
+    for parent in folder.resolve().parents:
+        if (parent / "dataset.json").is_file():  # realim.format.dataset.DATASET_FILE, which imports this module
+            return parent
+    return None
 
 
 class SequenceReader:
@@ -384,23 +436,35 @@ class SequenceReader:
     Loading checks structure (keys, shapes) enough to build the records; `realim.format.validate` checks the rest.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, environments: Path | None = None) -> None:
+        """Open a sequence folder.
+
+        Args:
+            path: the sequence folder.
+            environments: the dataset's `environments/` folder, where a sequence sharing its environment finds
+                it (default: under the nearest folder above holding a dataset.json).
+
+        Raises:
+            FormatError: the folder holds no sequence.json.
+        """
         self.path = Path(path)
+        self._environments = environments
         if not (self.path / MANIFEST).is_file():
             msg = f"{self.path}: not a realim sequence (no {MANIFEST})"
             raise FormatError(msg)
 
     @cached_property
     def manifest(self) -> dict[str, Any]:
-        """The parsed sequence.json."""
+        """The parsed sequence.json (format_version 1 or 1.1)."""
         manifest = read_json(self.path / MANIFEST)
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
             msg = f"{self.path / MANIFEST}: field 'format' must be '{FORMAT_NAME}'"
             raise FormatError(msg)
-        if manifest.get("format_version") != FORMAT_VERSION:
+        version = manifest.get("format_version")
+        if isinstance(version, bool) or version not in READ_VERSIONS:
             msg = (
-                f"{self.path / MANIFEST}: format_version {manifest.get('format_version')!r} is not supported "
-                f"by realim {__version__} (reads {FORMAT_VERSION})"
+                f"{self.path / MANIFEST}: format_version {version!r} is not supported "
+                f"by realim {__version__} (reads {', '.join(map(str, READ_VERSIONS))})"
             )
             raise FormatError(msg)
         return manifest
@@ -446,9 +510,67 @@ class SequenceReader:
             msg = f"{self.path / HUMAN_FILE}: {err}"
             raise FormatError(msg) from err
 
+    @property
+    def absent(self) -> frozenset[Part]:
+        """The optional parts the sequence goes without (the manifest's `absent`; none for v1)."""
+        return frozenset(Part(p) for p in self.manifest.get("absent", []))
+
+    @property
+    def has_robot(self) -> bool:
+        """True when the sequence holds a robot track."""
+        return Part.ROBOT not in self.absent
+
+    @property
+    def has_cloud(self) -> bool:
+        """True when the sequence has an environment point cloud (its own or its shared environment's)."""
+        return Part.CLOUD not in self.absent
+
+    @property
+    def environment_id(self) -> str | None:
+        """Id of the shared environment the sequence refers to, or None when it stores its own."""
+        ref = self.manifest.get("environment")
+        return None if ref is None else str(ref["id"])
+
+    @property
+    def environment_key(self) -> str:
+        """Names the environment's storage: the same for every sequence sharing one, so callers that derive
+        something from the map or cloud (local-map obstacle points) can do it once per environment."""
+        shared = self.shared_environment
+        return str((shared.path if shared is not None else self.path).resolve())
+
+    @cached_property
+    def shared_environment(self) -> EnvironmentReader | None:
+        """The shared environment the sequence refers to (opened through `ENVIRONMENTS`, so every sequence of
+        it reads its files once), or None when the sequence stores its own.
+
+        Raises:
+            FormatError: the sequence is outside its dataset, or the environment is missing or changed.
+        """
+        ref = self.manifest.get("environment")
+        if ref is None:
+            return None
+        root = self._environments
+        if root is None:
+            dataset = _dataset_root(self.path)
+            if dataset is None:
+                msg = (
+                    f"{self.path}: the sequence shares environment '{ref['id']}' of its dataset, but no folder "
+                    "above it holds a dataset.json; open it inside its dataset"
+                )
+                raise FormatError(msg)
+            root = dataset / ENVIRONMENTS_DIR
+        return ENVIRONMENTS.open(root / str(ref["id"]), str(ref["manifest_sha256"]))
+
     @cached_property
     def robot(self) -> RobotTrack:
-        """The robot's track."""
+        """The robot's track.
+
+        Raises:
+            FormatError: the sequence has none (check `has_robot` first), or robot.npz is malformed.
+        """
+        if not self.has_robot:
+            msg = f"{self.path}: sequence has no robot track (its manifest's 'absent' lists 'robot')"
+            raise FormatError(msg)
         a = self._arrays(ROBOT_FILE, ("t", "T_map_base", "source"))
         try:
             return RobotTrack(t=a["t"], T_map_base=a["T_map_base"], source=a["source"])
@@ -458,13 +580,22 @@ class SequenceReader:
 
     @cached_property
     def grid(self) -> OccupancyGrid:
-        """The global occupancy map."""
-        return read_map(self.path / MAP_YAML)
+        """The global occupancy map (the shared environment's, where the sequence refers to one)."""
+        shared = self.shared_environment
+        return shared.grid if shared is not None else read_map(self.path / MAP_YAML)
 
     @cached_property
     def cloud(self) -> PointCloud:
-        """The environment point cloud."""
-        return read_cloud(self.path / CLOUD_FILE)
+        """The environment point cloud (the shared environment's, where the sequence refers to one).
+
+        Raises:
+            FormatError: the sequence has none (a map only: check `has_cloud` first), or the file is malformed.
+        """
+        if not self.has_cloud:
+            msg = f"{self.path}: sequence has no point cloud, a map only (its manifest's 'absent' lists 'cloud')"
+            raise FormatError(msg)
+        shared = self.shared_environment
+        return shared.cloud if shared is not None else read_cloud(self.path / CLOUD_FILE)
 
     @cached_property
     def keyframes(self) -> tuple[Keyframe, ...]:
@@ -476,10 +607,17 @@ class SequenceReader:
             for t, path in zip(frames.stamps_ns, frames.paths, strict=True)
         )
 
-    def load(self) -> Sequence:
-        """Every part in memory."""
-        return Sequence(meta=self.meta, human=self.human, robot=self.robot, grid=self.grid, cloud=self.cloud,
-                        keyframes=self.keyframes)  # fmt: skip
+    def load(self) -> SequenceData:
+        """Every part the sequence has, in memory."""
+        return SequenceData(
+            meta=self.meta,
+            human=self.human,
+            robot=self.robot if self.has_robot else None,
+            grid=self.grid,
+            cloud=self.cloud if self.has_cloud else None,
+            keyframes=self.keyframes,
+            environment=self.environment_id,
+        )
 
 
 def _read_keyframe(path: Path, stamp_ns: int, camera: Camera) -> Keyframe:
@@ -490,10 +628,28 @@ def _read_keyframe(path: Path, stamp_ns: int, camera: Camera) -> Keyframe:
         raise FormatError(msg) from err
 
 
-def read_sequence(path: Path) -> Sequence:
-    """Read a whole sequence folder into memory.
+def read_sequence(path: Path) -> SequenceData:
+    """Read a whole sequence folder into memory (`robot`, `cloud` None where the sequence has none).
 
     Raises:
         FormatError: the folder or one of its files is missing or malformed.
     """
     return SequenceReader(path).load()
+
+
+def read_complete_sequence(path: Path) -> Sequence:
+    """Read a sequence folder that must hold every part, robot track and cloud included.
+
+    Raises:
+        FormatError: a part is absent (one line naming it), or the folder or a file is missing or malformed.
+    """
+    reader = SequenceReader(path)
+    return Sequence(
+        meta=reader.meta,
+        human=reader.human,
+        robot=reader.robot,
+        grid=reader.grid,
+        cloud=reader.cloud,
+        keyframes=reader.keyframes,
+        environment=reader.environment_id,
+    )

@@ -9,6 +9,7 @@ import numpy as np
 
 from realim.errors import FormatError
 from realim.format import dataset as ds
+from realim.format import environment as env
 from realim.format import sequence as sq
 from realim.format.keyframes import KEYFRAMES_DIR, Camera
 from realim.format.maps import PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN, read_map_yaml, read_pgm
@@ -25,6 +26,7 @@ __all__ = [
     "Problem",
     "Problems",
     "validate_dataset",
+    "validate_environment",
     "validate_path",
     "validate_sequence",
 ]
@@ -240,12 +242,94 @@ def _array_description_problems(
                 )
 
 
-def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
-    """Every problem with a canonical sequence folder, or an empty list.
+def _parts_problems(path: Path, manifest: dict[str, Any]) -> Problems:
+    """What the manifest says the sequence holds must agree with its version and its `files`."""
+    if manifest.get("format_version") == sq.V1:
+        for key in ("absent", "environment"):
+            if key in manifest:
+                yield Problem(path, key, f"needs format_version {sq.FORMAT_VERSION} (a v1 sequence holds every part)")
+    files = manifest.get("files")
+    if not isinstance(files, dict):
+        return  # reported by the schema
+    needed = sq.data_files(manifest)
+    for name in needed:
+        if name not in files:
+            yield Problem(path, f"files.{name}", "is not listed; list it, or say in 'absent' that the part is absent")
+    for name in sorted(set(sq.DATA_FILES) - set(needed) & set(files)):
+        yield Problem(path, f"files.{name}", "is listed, but the manifest's 'absent' or 'environment' says it is not")
+
+
+def _environment_problems(folder: Path, *, checksums: bool) -> list[Problem]:
+    """Every problem with a stored environment folder: manifest, checksums, map and cloud."""
+    manifest, problems = _manifest(folder / env.ENVIRONMENT_FILE, "environment")
+    if not isinstance(manifest, dict) or problems:
+        return problems
+    if checksums:
+        problems.extend(_checksum_problems(folder, manifest["files"]))
+    needed = [env.MAP_YAML, env.MAP_PGM] + ([] if "cloud" in manifest["absent"] else [env.CLOUD_FILE])
+    for name in needed:
+        if name not in manifest["files"]:
+            problems.append(Problem(folder / env.ENVIRONMENT_FILE, f"files.{name}", "is not listed"))
+    problems.extend(_map_problems(folder, manifest))
+    if env.CLOUD_FILE in needed:
+        problems.extend(_cloud_problems(folder / env.CLOUD_FILE, manifest))
+    return problems
+
+
+def validate_environment(path: Path, *, checksums: bool = True) -> list[Problem]:
+    """Every problem with a stored environment folder (`environments/<id>/`), or an empty list."""
+    return _environment_problems(Path(path), checksums=checksums)
+
+
+def _shared_environment_problems(
+    folder: Path, manifest: dict[str, Any], environments: Path | None, *, checksums: bool, whole: bool
+) -> Problems:
+    """A sequence's reference to a shared environment: present, unchanged, agreeing with the sequence.
+
+    Args:
+        whole: check the environment's own files too (for a sequence validated on its own).
+    """
+    ref, path = manifest["environment"], folder / sq.MANIFEST
+    root = environments
+    if root is None:
+        dataset_root = next((p for p in folder.resolve().parents if (p / ds.DATASET_FILE).is_file()), None)
+        if dataset_root is None:
+            yield Problem(path, "environment", f"names '{ref['id']}', but no folder above holds a {ds.DATASET_FILE}")
+            return
+        root = dataset_root / env.ENVIRONMENTS_DIR
+    env_folder = root / ref["id"]
+    env_manifest_path = env_folder / env.ENVIRONMENT_FILE
+    if not env_manifest_path.is_file():
+        yield Problem(path, "environment", f"names '{ref['id']}', but {env_manifest_path} is missing")
+        return
+    if whole:
+        yield from _environment_problems(env_folder, checksums=checksums)
+    if checksums and sha256_file(env_manifest_path) != ref["manifest_sha256"]:
+        yield Problem(env_manifest_path, "sha256", f"checksum differs from the one {path} records")
+    env_manifest = read_json(env_manifest_path)
+    if not isinstance(env_manifest, dict):
+        return
+    spec, env_spec = manifest.get("map", {}), env_manifest.get("map", {})
+    for key in ("resolution_m", "width", "height"):
+        if spec.get(key) != env_spec.get(key):
+            yield Problem(path, f"map.{key}", f"is {spec.get(key)}, environment '{ref['id']}' has {env_spec.get(key)}")
+    has_cloud = "cloud" not in env_manifest.get("absent", [])
+    if has_cloud != (sq.Part.CLOUD not in manifest.get("absent", [])):
+        held = "has a cloud" if has_cloud else "has no cloud"
+        yield Problem(path, "absent", f"disagrees with environment '{ref['id']}', which {held}")
+
+
+def validate_sequence(
+    path: Path, *, checksums: bool = True, environments: Path | None = None, whole_environment: bool = True
+) -> list[Problem]:
+    """Every problem with a canonical sequence folder (format v1 or v1.1), or an empty list.
 
     Args:
         path: the sequence folder.
         checksums: verify each file's sha256 against the manifest.
+        environments: the dataset's `environments/` folder (default: found above the sequence folder).
+        whole_environment: check a shared environment's own files too (a dataset check does so once per
+            environment instead).
     """
     folder = Path(path)
     manifest, problems = _manifest(folder / sq.MANIFEST, "sequence")
@@ -253,8 +337,12 @@ def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
         return problems
     if checksums and isinstance(manifest.get("files"), dict):
         problems.extend(_checksum_problems(folder, manifest["files"]))
+    problems.extend(_parts_problems(folder / sq.MANIFEST, manifest))
+    needed = sq.data_files(manifest)
     loaded: dict[str, dict[str, np.ndarray]] = {}
     for name in (sq.HUMAN_FILE, sq.ROBOT_FILE):
+        if name not in needed:
+            continue
         try:
             loaded[name] = read_npz(folder / name)
         except FormatError as err:
@@ -263,8 +351,16 @@ def validate_sequence(path: Path, *, checksums: bool = True) -> list[Problem]:
         problems.extend(_human_problems(folder / sq.HUMAN_FILE, loaded[sq.HUMAN_FILE], manifest))
     if sq.ROBOT_FILE in loaded:
         problems.extend(_robot_problems(folder / sq.ROBOT_FILE, loaded[sq.ROBOT_FILE]))
-    problems.extend(_map_problems(folder, manifest))
-    problems.extend(_cloud_problems(folder / sq.CLOUD_FILE, manifest))
+    if isinstance(manifest.get("environment"), dict):
+        problems.extend(
+            _shared_environment_problems(
+                folder, manifest, environments, checksums=checksums, whole=whole_environment
+            )
+        )
+    elif "environment" not in manifest:
+        problems.extend(_map_problems(folder, manifest))
+    if sq.CLOUD_FILE in needed:
+        problems.extend(_cloud_problems(folder / sq.CLOUD_FILE, manifest))
     problems.extend(_array_description_problems(folder, manifest, loaded))
     problems.extend(_camera_problems(folder / sq.MANIFEST, manifest))
     if not any(p.field.split(".")[0] == "report" for p in problems):  # else the schema has said what is wrong
@@ -358,6 +454,11 @@ def validate_dataset(path: Path, *, checksums: bool = True) -> list[Problem]:
     manifest, problems = _manifest(manifest_path, "dataset")
     if problems:
         return problems
+    environments = manifest.get("environments", {})
+    if environments and manifest["format_version"] == ds.V1:
+        problems.append(Problem(manifest_path, "environments", f"needs format_version {ds.FORMAT_VERSION}"))
+    for env_id, env_entry in environments.items():
+        problems.extend(_dataset_environment_problems(folder, env_id, env_entry, checksums))
     ids: set[str] = set()
     for i, entry in enumerate(manifest["sequences"]):
         seq_folder = folder / entry["path"]
@@ -370,10 +471,17 @@ def validate_dataset(path: Path, *, checksums: bool = True) -> list[Problem]:
             continue
         if checksums and sha256_file(seq_manifest_path) != entry["manifest_sha256"]:
             problems.append(Problem(seq_manifest_path, "sha256", "checksum differs from dataset.json"))
-        seq_problems = validate_sequence(seq_folder, checksums=checksums)
+        seq_problems = validate_sequence(
+            seq_folder, checksums=checksums, environments=folder / env.ENVIRONMENTS_DIR, whole_environment=False
+        )
         problems.extend(seq_problems)
         if not seq_problems:
             seq_manifest = read_json(seq_manifest_path)
+            ref = seq_manifest.get("environment")
+            if ref is not None and ref["id"] not in environments:
+                problems.append(
+                    Problem(seq_manifest_path, "environment", f"names '{ref['id']}', which dataset.json does not list")
+                )
             for key in ("id", "building"):
                 if seq_manifest[key] != entry[key]:
                     problems.append(
@@ -388,8 +496,27 @@ def validate_dataset(path: Path, *, checksums: bool = True) -> list[Problem]:
     return problems
 
 
+def _dataset_environment_problems(folder: Path, env_id: str, entry: dict[str, Any], checksums: bool) -> Problems:
+    """One environment dataset.json lists: present, unchanged, valid, and the one it says."""
+    env_folder = folder / env.ENVIRONMENTS_DIR / env_id
+    env_manifest_path = env_folder / env.ENVIRONMENT_FILE
+    if not env_manifest_path.is_file():
+        yield Problem(env_folder, "folder", "environment folder or its environment.json is missing")
+        return
+    if checksums and sha256_file(env_manifest_path) != entry["manifest_sha256"]:
+        yield Problem(env_manifest_path, "sha256", "checksum differs from dataset.json")
+    env_problems = _environment_problems(env_folder, checksums=checksums)
+    yield from env_problems
+    if not env_problems:
+        env_manifest = read_json(env_manifest_path)
+        for key, expected in (("id", env_id), ("building", entry["building"])):
+            if env_manifest[key] != expected:
+                yield Problem(env_manifest_path, key, f"is '{env_manifest[key]}', dataset.json says '{expected}'")
+
+
 def validate_path(path: Path, *, checksums: bool = True) -> list[Problem]:
-    """Validate a dataset folder (has dataset.json) or a sequence folder (has sequence.json).
+    """Validate a dataset folder (has dataset.json), a sequence folder (sequence.json) or a stored environment
+    (environment.json).
 
     Raises:
         FormatError: the path is neither.
@@ -399,6 +526,8 @@ def validate_path(path: Path, *, checksums: bool = True) -> list[Problem]:
         return validate_dataset(path, checksums=checksums)
     if (path / sq.MANIFEST).is_file():
         return validate_sequence(path, checksums=checksums)
+    if (path / env.ENVIRONMENT_FILE).is_file():
+        return validate_environment(path, checksums=checksums)
     what = "does not exist" if not path.exists() else f"holds neither {ds.DATASET_FILE} nor {sq.MANIFEST}"
     msg = f"{path}: {what}; pass a realim dataset or sequence folder"
     raise FormatError(msg)

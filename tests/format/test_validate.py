@@ -197,7 +197,7 @@ SEQUENCE_CASES: list[tuple[str, Breaker, str]] = [
     ("manifest not json", lambda s: (s / "sequence.json").write_text("{"), "not valid JSON"),
     ("manifest field missing", edit_manifest(drop_key("actor")), "'actor' is a required property"),
     ("manifest bad id", edit_manifest(setitem("id", "bad id!")), "id: 'bad id!' does not match"),
-    ("manifest version", edit_manifest(setitem("format_version", 2)), "format_version: 1 was expected"),
+    ("manifest version", edit_manifest(setitem("format_version", 2)), "format_version: 2 is not one of [1, 1.1]"),
     ("file missing", lambda s: (s / "cloud.ply").unlink(), "cloud.ply: file: is missing"),
     ("file changed", edit_file("robot.npz", lambda b: b[:-1] + bytes([b[-1] ^ 1]), refresh=False), "checksum differs"),
     ("file grown", edit_file("map.pgm", lambda b: b + b"x", refresh=False), "bytes"),
