@@ -1,24 +1,32 @@
 """What the rtabmap database alone gives: the environment cloud and map, the front keyframe images and camera.
 
 It needs nothing from the bags, so the conversion builds it on a thread of its own beside the streaming pass,
-with its own read-only connection (SQLite connections are not shared between threads).
+with its own read-only connection (SQLite connections are not shared between threads); `realim map` builds the
+environment from it alone.
 """
 
 import itertools
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from realim.converters.cameras import mounted_from_calibration
 from realim.converters.environment import CloudParams, OccupancyMapSource, keyframe_cloud, map_from_cloud
 from realim.converters.keyframes import front_keyframes
+from realim.converters.poses import KeyframePoses
 from realim.converters.robot import database_keyframes
 from realim.format.camera import MountedCamera
 from realim.format.keyframes import Keyframe
 from realim.format.maps import OccupancyGrid
 from realim.format.sequence import PointCloud
-from realim.raw.rtabmap.grid import GridParams
+from realim.raw.rtabmap.codecs import Calibration
+from realim.raw.rtabmap.grid import GridParams, local_grid_in_map, map_from_local_grids
+from realim.raw.rtabmap.reader import Keyframe as StoredKeyframe
 from realim.raw.rtabmap.reader import RtabmapDatabase
+from realim.typing import NDArrayF32, NDArrayF64, NDArrayU8
 
 __all__ = ["DatabaseProducts", "from_database"]
 
@@ -35,6 +43,9 @@ class DatabaseProducts:
         front_camera: the front camera from the first stored calibration, None if there is none usable.
         warnings: the conversion's warnings (a map rasterised from the cloud).
         db_warnings: the database's, after those of reading nodes and poses (which the main connection reports).
+        pose_warnings: the database's warnings up to reading nodes and poses (opening it included).
+        optimised: the keyframes were placed at rtabmap's optimised poses (False: odometry, Node.pose).
+        keyframes: keyframes whose depth went into the cloud.
     """
 
     cloud: PointCloud
@@ -44,12 +55,39 @@ class DatabaseProducts:
     front_camera: MountedCamera | None
     warnings: tuple[str, ...]
     db_warnings: tuple[str, ...]
+    pose_warnings: tuple[str, ...]
+    optimised: bool
+    keyframes: int
+
+
+def _confident_depth(frame: StoredKeyframe, min_confidence: int) -> NDArrayF32:
+    """The keyframe's depth with pixels below the confidence threshold invalid (as rtabmap's cloudFromDepth)."""
+    if min_confidence <= 0 or frame.depth_confidence is None:
+        return frame.depth_m
+    return np.where(frame.depth_confidence >= min_confidence, frame.depth_m, np.float32(0.0))
+
+
+def _local_grid_map(db: RtabmapDatabase, keyframes: KeyframePoses) -> OccupancyGrid | None:
+    """rtabmap's map assembled from the keyframes' local grids at their poses, or None if none has one."""
+    pose = dict(zip(keyframes.ids.tolist(), keyframes.T_map_base, strict=True))
+    grids = list(db.local_grids(keyframes.ids))
+    if not grids:
+        return None
+    cells = [local_grid_in_map(pose[g.id], g.ground_base, g.obstacle_base) for g in grids]
+    return map_from_local_grids(cells, grids[0].cell_m)
 
 
 def from_database(
-    database: Path, params: CloudParams, rig_parameters: dict[str, str], keyframes_at_most: int, stop: threading.Event
+    database: Path,
+    params: CloudParams,
+    rig_parameters: dict[str, str],
+    keyframes_at_most: int,
+    stop: threading.Event,
+    *,
+    local_grids: bool = False,
+    min_confidence: int = 0,
 ) -> DatabaseProducts:
-    """Cloud from the keyframes, map from opt_map (else from the cloud), front keyframe images and camera.
+    """Cloud from the keyframes, map from opt_map (else local grids if asked, else the cloud), front images, camera.
 
     Args:
         database: the rtabmap database (opened read-only here).
@@ -57,20 +95,31 @@ def from_database(
         rig_parameters: the rig's rtabmap parameters (`Grid/*` height limits where the database has no `Info`).
         keyframes_at_most: front keyframe images kept at most.
         stop: once set, no more keyframes are read (the result is then not used).
+        local_grids: without opt_map, assemble the map from the keyframes' local grids where they have them.
+        min_confidence: depth pixels whose Data.depth_confidence (0-100) is below this are left out of the
+            cloud (rtabmap-export's confidence threshold; 0: all).
 
     Raises:
         ConvertError: the database cannot be read, has no node, or no keyframe gives a point.
     """
     with RtabmapDatabase(database) as db:
-        keyframes, _ = database_keyframes(db)
+        keyframes, optimised = database_keyframes(db)
         seen = len(db.warnings)
         pose = dict(zip(keyframes.ids.tolist(), keyframes.T_map_base, strict=True))
-        stored = itertools.takewhile(lambda _: not stop.is_set(), db.keyframes(keyframes.ids))
-        frames = ((pose[k.id], k.depth_m, k.rgb, k.calibration[0]) for k in stored)
-        cloud = keyframe_cloud(frames, params)
+        used: list[int] = []
+
+        def frames() -> Iterator[tuple[NDArrayF64, NDArrayF32, NDArrayU8 | None, Calibration]]:
+            for k in itertools.takewhile(lambda _: not stop.is_set(), db.keyframes(keyframes.ids)):
+                used.append(k.id)
+                yield pose[k.id], _confident_depth(k, min_confidence), k.rgb, k.calibration[0]
+
+        cloud = keyframe_cloud(frames(), params)
         grid = db.optimized_map()
         warnings = []
         map_from = OccupancyMapSource.OPT_MAP
+        if grid is None and local_grids and (grid := _local_grid_map(db, keyframes)) is not None:
+            warnings.append("no Admin.opt_map: the occupancy map is assembled from the keyframes' local grids")
+            map_from = OccupancyMapSource.LOCAL_GRIDS
         if grid is None:
             warnings.append("no Admin.opt_map: the occupancy map is rasterised from the cloud (Grid/* height limits)")
             grid = map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig_parameters))
@@ -78,4 +127,15 @@ def from_database(
         front = front_keyframes(db, keyframes, keyframes_at_most)
         models = db.first_calibration()  # the camera model only: no image decoded again
         camera = mounted_from_calibration(models[0]) if models else None
-        return DatabaseProducts(cloud, grid, map_from, front, camera, tuple(warnings), tuple(db.warnings[seen:]))
+        return DatabaseProducts(
+            cloud,
+            grid,
+            map_from,
+            front,
+            camera,
+            tuple(warnings),
+            tuple(db.warnings[seen:]),
+            tuple(db.warnings[:seen]),
+            optimised,
+            len(used),
+        )

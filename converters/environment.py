@@ -29,6 +29,7 @@ class OccupancyMapSource(StrEnum):
     """Where a converted sequence's occupancy map came from."""
 
     OPT_MAP = "opt_map"  # rtabmap's own (Admin.opt_map, written on a clean shutdown)
+    LOCAL_GRIDS = "local_grids"  # assembled from the keyframes' local grids (`realim map`; the converter does not)
     CLOUD = "cloud"  # rasterised from the environment cloud (`map_from_cloud`)
 
 
