@@ -14,7 +14,17 @@ from starlette.concurrency import run_in_threadpool
 from realim import __version__
 from realim.leaderboard.admin import overview, rescore_phase, set_hidden
 from realim.leaderboard.auth import Caller
-from realim.leaderboard.board import Subset, board_csv, board_rows, columns, primary_column
+from realim.leaderboard.board import (
+    FOLLOWAHEAD_COLUMNS,
+    FOLLOWAHEAD_PRIMARY,
+    Subset,
+    board_csv,
+    board_rows,
+    columns,
+    followahead_board,
+    followahead_phase,
+    primary_column,
+)
 from realim.leaderboard.intake import Refused, accept, check_open, check_quota
 from realim.leaderboard.limits import quota
 from realim.leaderboard.models import Event, Phase, Result, Submission, Team, utcnow
@@ -42,6 +52,7 @@ __all__ = [
     "board_csv_route",
     "board_json",
     "cancel_submission",
+    "followahead_json",
     "hide",
     "limits",
     "me",
@@ -151,6 +162,24 @@ def board_csv_route(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ =
     p, rows = _board(ctx, phase, subset, sort, order, caller)
     headers = {"Content-Disposition": f'attachment; filename="{p.name}-{subset.value}.csv"'}
     return PlainTextResponse(board_csv(rows, columns(p.protocol)), media_type="text/csv", headers=headers)
+
+
+@router.get("/phases/{phase}/followahead", summary="The follow-ahead task board as JSON", response_class=JSONResponse)
+def followahead_json(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ = Subset.PUBLIC) -> JSONResponse:
+    """The DP + forecast planner's view figures per submission, ranked on its Tracking time (higher is better),
+    with the myopic (lower bound) and DP + ground truth (upper bound) rows, which no file changes."""
+    p = followahead_phase(ctx.phase(phase))
+    may_see_subset(p, subset, caller)
+    with ctx.db.session() as session:
+        board = followahead_board(session, p, subset, cache=ctx.boards)
+    body = {
+        "phase": p.name, "subset": subset.value, "protocol": p.protocol, "controller": "dp_forecast",
+        "primary_column": FOLLOWAHEAD_PRIMARY,
+        "columns": [{"key": c.key, "label": c.label, "higher_is_better": c.key != "distance"}
+                    for c in FOLLOWAHEAD_COLUMNS],
+        **board.as_json(),
+    }  # fmt: skip
+    return JSONResponse(body)
 
 
 @router.get("/phases/{phase}/limits", summary="Your team's remaining quota in a phase")

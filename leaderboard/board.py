@@ -3,6 +3,11 @@
 Every error is lower-is-better. A missing value (pose of a path-only file) is a dash and sorts last whichever
 way a column is sorted; it never ranks first. Ranks follow the primary column (path error, mean over 3 s), then
 the submission time; the order shown may follow another column.
+
+The follow-ahead board (`followahead_board`) is the second board of a phase: a row per visible submission with
+the DP + forecast planner's view figures on the file's forecasts, ranked on its Tracking time (higher is better),
+between the two rows that do not depend on any file: the myopic controller (the lower bound) and the DP planner
+on the true future (the upper bound).
 """
 
 import csv
@@ -12,15 +17,31 @@ import threading
 from dataclasses import dataclass
 from enum import StrEnum, unique
 from functools import cache
-from typing import Any
+from http import HTTPStatus
+from typing import Any, Final
 
 from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
 from realim.benchmark.protocol import load_protocol
+from realim.leaderboard.intake import Refused
 from realim.leaderboard.models import Phase, Result, Submission, Team
 
-__all__ = ["BoardCache", "Column", "Row", "Subset", "board_csv", "board_rows", "columns", "primary_column"]
+__all__ = [
+    "FOLLOWAHEAD_COLUMNS",
+    "FOLLOWAHEAD_PRIMARY",
+    "BoardCache",
+    "Column",
+    "FollowAheadBoard",
+    "Row",
+    "Subset",
+    "board_csv",
+    "board_rows",
+    "columns",
+    "followahead_board",
+    "followahead_phase",
+    "primary_column",
+]
 
 
 @unique
@@ -141,20 +162,30 @@ class BoardCache:
     board of 10,000 submissions is read from memory between scorings. Safe across threads."""
 
     def __init__(self) -> None:
-        self._boards: dict[tuple[int, Subset], tuple[tuple[Any, ...], list[Row]]] = {}
+        self._boards: dict[tuple[int, Subset, bool], tuple[tuple[Any, ...], Any]] = {}
         self._lock = threading.Lock()
+
+    def _get(self, session: Session, phase: Phase, subset: Subset, followahead: bool) -> Any:
+        version = _version(session, phase)
+        key = (phase.id, subset, followahead)
+        with self._lock:
+            cached = self._boards.get(key)
+        if cached is not None and cached[0] == version:
+            return cached[1]
+        board = _followahead_ranked(session, phase, subset) if followahead else _ranked(session, phase, subset)
+        with self._lock:
+            self._boards[key] = (version, board)
+        return board
 
     def rows(self, session: Session, phase: Phase, subset: Subset) -> list[Row]:
         """The board's rows in rank order (a shared list: do not change it)."""
-        version = _version(session, phase)
-        with self._lock:
-            cached = self._boards.get((phase.id, subset))
-        if cached is not None and cached[0] == version:
-            return cached[1]
-        rows = _ranked(session, phase, subset)
-        with self._lock:
-            self._boards[phase.id, subset] = (version, rows)
+        rows: list[Row] = self._get(session, phase, subset, followahead=False)
         return rows
+
+    def followahead(self, session: Session, phase: Phase, subset: Subset) -> "FollowAheadBoard":
+        """The phase's follow-ahead board (shared: do not change it)."""
+        board: FollowAheadBoard = self._get(session, phase, subset, followahead=True)
+        return board
 
 
 def board_rows(
@@ -196,3 +227,83 @@ def board_csv(rows: list[Row], cols: tuple[Column, ...]) -> str:
                  int(r.external_data), r.created_at.isoformat()]  # fmt: skip
         writer.writerow([*fixed, *("" if r.values[c.key] is None else repr(r.values[c.key]) for c in cols)])
     return buf.getvalue()
+
+
+# the follow-ahead figures of a controller, with the way each is better
+FOLLOWAHEAD_COLUMNS: Final = (
+    Column("area", "", "Area ↑"),
+    Column("tracking_time", "", "Tracking time ↑", primary=True),
+    Column("distance", "", "Distance ↓"),
+)
+FOLLOWAHEAD_PRIMARY: Final = "tracking_time"
+
+
+@dataclass(frozen=True)
+class FollowAheadBoard:
+    """A phase's follow-ahead board.
+
+    Attributes:
+        rows: the submissions, ranked on the DP + forecast Tracking time (higher first), then the submission
+            time; `values` hold that planner's area, tracking_time, distance (None if never detected), frames.
+        bounds: {"myopic": figures, "dp_truth": figures}, the rows no forecast changes (from the newest
+            result; None before any submission is scored).
+        frames: the frames scored per controller (every row has the same), 0 before any.
+        windows: "every" (the stride-1 windows, in runs) or "served" (each served window alone), "" before any.
+    """
+
+    rows: list[Row]
+    bounds: dict[str, dict[str, Any]] | None
+    frames: int
+    windows: str
+
+    def as_json(self) -> dict[str, Any]:
+        """As the JSON board holds it (the phase and subset added by the route)."""
+        return {"frames": self.frames, "windows": self.windows, "bounds": self.bounds,
+                "rows": [r.as_json() for r in self.rows]}  # fmt: skip
+
+
+def _followahead_ranked(session: Session, phase: Phase, subset: Subset) -> FollowAheadBoard:
+    query = (
+        select(Submission.id, Team.name, Submission.method, Submission.kind, Submission.parameters,
+               Submission.uses_map, Submission.external_data, Submission.created_at, Result.id, Result.followahead)
+        .join(Team, Team.id == Submission.team_id)
+        .join(Result, Result.id == Submission.result_id)
+        .where(Submission.phase_id == phase.id, Submission.hidden.is_(False), Result.followahead.is_not(None))
+    )  # fmt: skip
+    raw, newest = [], None
+    for sid, team, method, kind, params, uses_map, external, created, rid, fa in session.execute(query):
+        part = fa["summary"].get(subset.value)
+        if part is None:
+            continue
+        newest = max(newest or (rid, part, fa), (rid, part, fa), key=lambda n: n[0])
+        raw.append((sid, team, method, kind, params, uses_map, external, created, dict(part["dp_forecast"])))
+    raw.sort(key=lambda r: (-r[8][FOLLOWAHEAD_PRIMARY], r[7], r[0]))
+    rows = [Row(rank=i + 1, submission_id=r[0], team=r[1], method=r[2], kind=r[3], parameters=r[4], uses_map=r[5],
+                external_data=r[6], created_at=r[7], values=r[8]) for i, r in enumerate(raw)]  # fmt: skip
+    if newest is None:
+        return FollowAheadBoard(rows=rows, bounds=None, frames=0, windows="")
+    _, part, fa = newest
+    bounds = {c: part[c] for c in ("myopic", "dp_truth")}
+    return FollowAheadBoard(rows=rows, bounds=bounds, frames=int(part["dp_truth"]["frames"]),
+                            windows=str(fa["record"]["settings"].get("windows", "every")))  # fmt: skip
+
+
+def followahead_phase(phase: Phase) -> Phase:
+    """The phase, if it has a follow-ahead board.
+
+    Raises:
+        Refused: 404, its site.yaml switched the board off.
+    """
+    if not phase.followahead:
+        msg = f"phase '{phase.name}' has no follow-ahead board (its site.yaml sets followahead: false)"
+        raise Refused(HTTPStatus.NOT_FOUND, msg)
+    return phase
+
+
+def followahead_board(
+    session: Session, phase: Phase, subset: Subset, *, cache: BoardCache | None = None
+) -> FollowAheadBoard:
+    """The follow-ahead board of a phase (whose `followahead` switch is on)."""
+    return (
+        cache.followahead(session, phase, subset) if cache is not None else _followahead_ranked(session, phase, subset)
+    )

@@ -69,6 +69,8 @@ class PhaseConfig:
         private_share: share of the set's sequences held back as the private half (0: no private half).
         limits: the per-team limits.
         max_upload_mb: size cap of one upload, MiB.
+        followahead: show the follow-ahead task board (realim.followahead) beside the main one; a phase that is
+            not hidden needs a protocol of stride 1 for it (docs/leaderboard.md, "The follow-ahead board").
     """
 
     name: str
@@ -82,6 +84,7 @@ class PhaseConfig:
     private_share: float = 0.5
     limits: Limits = field(default_factory=Limits)
     max_upload_mb: int = DEFAULT_UPLOAD_MB
+    followahead: bool = True
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,7 @@ def phase_from_dict(doc: Any, where: str) -> PhaseConfig:
     kinds: dict[str, type | tuple[type, ...]] = {
         "name": str, "split": str, "set": str, "protocol": str, "opens": (str, dt.date), "closes": (str, dt.date),
         "public": bool, "hidden": bool, "private_share": (int, float), "limits": dict, "max_upload_mb": int,
+        "followahead": bool,
     }  # fmt: skip
     d = _take(doc, kinds, where)
     name = d["name"]
@@ -183,6 +187,7 @@ def phase_from_dict(doc: Any, where: str) -> PhaseConfig:
         private_share=share,
         limits=_limits(d.get("limits"), f"{where}.limits"),
         max_upload_mb=d.get("max_upload_mb", DEFAULT_UPLOAD_MB),
+        followahead=d.get("followahead", True),
     )
     if phase.closes is not None and phase.closes <= phase.opens:
         msg = f"{where}: closes ({phase.closes.isoformat()}) must come after opens ({phase.opens.isoformat()})"
@@ -266,6 +271,7 @@ def _phase_to_dict(p: PhaseConfig) -> dict[str, Any]:
         "name": p.name, "split": p.split, "set": p.set_name, "protocol": p.protocol,
         "opens": p.opens.isoformat(), "closes": p.closes.isoformat() if p.closes else None,
         "public": p.public, "hidden": p.hidden, "private_share": p.private_share, "max_upload_mb": p.max_upload_mb,
+        "followahead": p.followahead,
         "limits": {"per_day": p.limits.per_day, "total": p.limits.total, "in_flight": p.limits.in_flight,
                    "count_failed": p.limits.count_failed},
     }  # fmt: skip

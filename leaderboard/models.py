@@ -117,6 +117,7 @@ class Phase(Base):
     in_flight: Mapped[int] = mapped_column(Integer)
     count_failed: Mapped[bool] = mapped_column(Boolean)
     max_upload_mb: Mapped[int] = mapped_column(Integer)
+    followahead: Mapped[bool] = mapped_column(Boolean, default=True)  # the follow-ahead board (migration 0002)
 
     def is_open(self, now: dt.datetime) -> bool:
         """Whether uploads are accepted at `now`."""
@@ -196,6 +197,10 @@ class Result(Base):
         private: the private half's record, or None.
         summary: the board's columns per subset: {"all"|"public"|"private": {"path_mm": .., "pose_mm": ..,
             "final_displacement_mm": .., "collision_rate": ..}}, small, so a board of 10,000 rows reads fast.
+        followahead: the follow-ahead task's figures (realim.leaderboard.scoring.followahead_result): {"summary":
+            {"all"|"public"|"private": {"myopic"|"dp_forecast"|"dp_truth": {"area", "tracking_time",
+            "distance", "frames"}}}, "record": the whole set's record}; None when the phase has no follow-ahead
+            board or the result was scored before migration 0002.
     """
 
     __tablename__ = "results"
@@ -205,6 +210,7 @@ class Result(Base):
     public: Mapped[dict[str, Any]]
     private: Mapped[dict[str, Any] | None]
     summary: Mapped[dict[str, Any]]
+    followahead: Mapped[dict[str, Any] | None]
     protocol_sha256: Mapped[str] = mapped_column(String(64))
     scorer_version: Mapped[str] = mapped_column(String(32))
     worker: Mapped[str] = mapped_column(String(64))

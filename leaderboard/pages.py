@@ -17,7 +17,16 @@ from realim.benchmark.protocol import load_protocol
 from realim.leaderboard.admin import overview
 from realim.leaderboard.api import my_submissions, phase_json, submission
 from realim.leaderboard.auth import AuthError, Caller, session_cookie, verify_token
-from realim.leaderboard.board import Row, Subset, board_rows, columns, primary_column
+from realim.leaderboard.board import (
+    FOLLOWAHEAD_COLUMNS,
+    Row,
+    Subset,
+    board_rows,
+    columns,
+    followahead_board,
+    followahead_phase,
+    primary_column,
+)
 from realim.leaderboard.intake import Refused
 from realim.leaderboard.models import Kind, Phase, Result, Submission
 from realim.leaderboard.phaseset import Half
@@ -32,6 +41,7 @@ __all__ = [
     "admin_page",
     "board_page",
     "cell",
+    "followahead_page",
     "index",
     "interval",
     "login",
@@ -67,8 +77,13 @@ def cell(key: str, value: float | None) -> str:
     return f"{value * 100:.1f} %" if key == "collision_rate" else f"{value:.1f}"
 
 
+def share(value: float | None) -> str:
+    """A follow-ahead figure (a share of the image, of frames or of the image width) with three decimals."""
+    return "—" if value is None else f"{value:.3f}"
+
+
 def _render(request: Request, ctx: Context, name: str, status: int = 200, **values: Any) -> HTMLResponse:
-    values |= {"title": ctx.site.config.title, "num": num, "interval": interval, "fmt": cell}
+    values |= {"title": ctx.site.config.title, "num": num, "interval": interval, "fmt": cell, "share": share}
     return templates.TemplateResponse(request, name, values, status_code=status)
 
 
@@ -139,6 +154,37 @@ async def board_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Su
     return await _page(request, ctx, build)
 
 
+@router.get("/phases/{phase}/followahead", response_class=HTMLResponse)
+async def followahead_page(request: Request, ctx: Ctx, phase: str, subset: Subset = Subset.PUBLIC) -> HTMLResponse:
+    """A phase's follow-ahead board: DP + forecast per submission between the myopic and ground-truth bounds."""
+    caller = await _caller(request)
+
+    def build() -> HTMLResponse:
+        p = followahead_phase(ctx.phase(phase))
+        may_see_subset(p, subset, caller)
+        with ctx.db.session() as session:
+            board = followahead_board(session, p, subset, cache=ctx.boards)
+        return _render(request, ctx, "followahead.html", phase=p, subset=subset.value, board=board,
+                       columns=FOLLOWAHEAD_COLUMNS, subsets=[s.value for s in Subset])  # fmt: skip
+
+    return await _page(request, ctx, build)
+
+
+def _followahead(ctx: Context, s: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """A submission's follow-ahead figures per subset it may be shown ([] when it has none)."""
+    with ctx.db.session() as session:
+        found = session.execute(
+            select(Result.followahead).join(Submission, Submission.result_id == Result.id)
+            .where(Submission.id == s["id"])
+        ).scalar_one_or_none()  # fmt: skip
+    if not found:
+        return []
+    out = [("public half" if s["halves"] else "scored set", found["summary"]["public"])]
+    if s.get("private") and "private" in found["summary"]:
+        out.append(("private half", found["summary"]["private"]))
+    return out
+
+
 def _shas(ctx: Context, ids: list[int]) -> dict[int, str]:
     with ctx.db.session() as session:
         found = session.execute(select(Submission.id, Submission.sha256).where(Submission.id.in_(ids)))
@@ -204,7 +250,8 @@ async def submission_page(request: Request, ctx: Ctx, submission_id: int) -> HTM
             records.append(("private half", s["private"]))
         standings = _standings(ctx, s) if s["public"] is not None else []
         return _render(request, ctx, "submission.html", s=s, records=records, labels=_labels(s["protocol"]),
-                       plot=s["public"] is not None, standings=standings)  # fmt: skip
+                       plot=s["public"] is not None, standings=standings,
+                       followahead=_followahead(ctx, s))  # fmt: skip
 
     return await _page(request, ctx, build)
 

@@ -4,6 +4,9 @@ The server's one door to the hidden-test rules of the benchmark layer (realim.be
 scores and serves only the windows of its protocol's `hidden` rule, so no served history holds (or closely
 brackets) a scored future; its set divides, by whole sequence and with the site's secret key, into a public and
 a private half. Nothing else in the server decides either.
+
+The follow-ahead board drives the robot through the same windows: every stride-1 window of a phase that is not
+hidden, in runs; each served window alone in a hidden phase (realim.followahead.task.served_episodes).
 """
 
 from dataclasses import dataclass
@@ -14,6 +17,7 @@ from realim.benchmark.inputs import WindowDataset, export_inputs
 from realim.benchmark.protocol import Protocol, load_protocol
 from realim.benchmark.score import Truth, load_truth
 from realim.errors import RealimError
+from realim.followahead.task import check_task
 from realim.format.dataset import DatasetReader, open_dataset
 from realim.leaderboard.config import SiteConfig, SiteError
 from realim.leaderboard.models import Phase
@@ -59,8 +63,8 @@ def load_phase_set(phase: Phase, dataset_path: Path, key: bytes) -> PhaseSet:
         key: the site's secret key, salting the halves (with the phase's name, so each phase has its own).
 
     Raises:
-        SiteError: the dataset, split, set or protocol the phase names cannot be loaded, or no window is
-            left to score (one line, as the benchmark layer words it).
+        SiteError: the dataset, split, set or protocol the phase names cannot be loaded, no window is left to
+            score, or its follow-ahead board cannot be driven (one line, as the benchmark layer words it).
     """
     try:
         dataset = open_dataset(dataset_path)
@@ -77,8 +81,24 @@ def load_phase_set(phase: Phase, dataset_path: Path, key: bytes) -> PhaseSet:
     if len(truth.index) == 0:
         msg = f"phase '{phase.name}': set '{phase.set_name}' of split '{phase.split}' has no windows to score"
         raise SiteError(msg)
+    if phase.followahead:
+        _check_followahead(phase, dataset, truth, protocol)
     return PhaseSet(dataset=dataset, protocol=protocol, split=phase.split, set_name=phase.set_name,
                     hidden=phase.hidden, truth=truth, halves=halves)  # fmt: skip
+
+
+def _check_followahead(phase: Phase, dataset: DatasetReader, truth: Truth, protocol: Protocol) -> None:
+    """Refuse a follow-ahead board that could not be driven for any file (then no submission would score)."""
+    fix = f"set 'followahead: false' for phase '{phase.name}' in site.yaml"
+    if not phase.hidden and protocol.stride != 1:
+        msg = (f"phase '{phase.name}': its follow-ahead board acts at every frame, but protocol '{protocol.name}' "
+               f"has stride {protocol.stride}; {fix}")  # fmt: skip
+        raise SiteError(msg)
+    try:
+        check_task(dataset, truth.index)
+    except RealimError as err:
+        msg = f"phase '{phase.name}': no follow-ahead board: {err}; {fix}"
+        raise SiteError(msg) from err
 
 
 def export_phase_inputs(phase_set: PhaseSet, out: Path) -> int:
@@ -113,7 +133,7 @@ def check_phases(config: SiteConfig) -> None:
     loaded = []
     for p in config.phases:
         phase = Phase(name=p.name, split=p.split, set_name=p.set_name, protocol=p.protocol, hidden=p.hidden,
-                      private_share=p.private_share)  # fmt: skip
+                      private_share=p.private_share, followahead=p.followahead)  # fmt: skip
         loaded.append((p, set(load_phase_set(phase, config.dataset, b"check").truth.index.sequence_ids)))
     for hidden, scored in ((p, seqs) for p, seqs in loaded if p.hidden):
         for served, seqs in ((p, seqs) for p, seqs in loaded if not p.hidden):

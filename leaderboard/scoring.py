@@ -3,6 +3,10 @@
 The whole set's record is `realim.benchmark.score.score_prediction` of the file validated by
 `read_prediction`, exactly what `realim score --json` writes for it; each half is the same function on the
 half's windows. The board reads a small summary of each.
+
+The follow-ahead board's figures are `realim.followahead.task.score_followahead` of the same file on the same
+windows (what `realim followahead --json` writes for a phase that is not hidden), pooled per half from the
+record's sequences.
 """
 
 from dataclasses import dataclass, field
@@ -15,11 +19,13 @@ from realim.benchmark.hidden import Half, score_halves
 from realim.benchmark.prediction import Prediction, read_prediction
 from realim.benchmark.score import ScoreRecord, score_prediction
 from realim.errors import SubmissionError
+from realim.followahead.table import CONTROLLERS, FollowAheadRecord, pool
+from realim.followahead.task import score_followahead
 from realim.leaderboard.models import Phase, Result
 from realim.leaderboard.phaseset import PhaseSet, load_phase_set
 from realim.leaderboard.verdicts import half_errors
 
-__all__ = ["SUMMARY_KEYS", "Scored", "Scorer", "summary", "validate_upload"]
+__all__ = ["SUMMARY_KEYS", "Scored", "Scorer", "followahead_result", "summary", "validate_upload"]
 
 SUMMARY_KEYS = ("path_mm", "pose_mm", "final_displacement_mm", "collision_rate", "windows")
 
@@ -54,6 +60,23 @@ def validate_upload(path: Path, phase_set: PhaseSet, max_bytes: int, shown_as: s
     return pred
 
 
+def followahead_result(record: FollowAheadRecord, phase_set: PhaseSet) -> dict[str, Any]:
+    """What a result keeps of a follow-ahead record: the record, and the three controllers' figures over the whole
+    set and each half (the public half is the whole set when the phase has no private half)."""
+    seqs = record["per_sequence"]
+
+    def over(ids: tuple[str, ...]) -> dict[str, Any]:
+        return {c: pool([seqs[s][c] for s in ids if s in seqs]) for c in CONTROLLERS}  # type: ignore[literal-required]
+
+    halves = phase_set.halves
+    out = {"all": dict(record["overall"])}
+    if halves is None:
+        out["public"] = out["all"]
+    else:
+        out |= {"public": over(halves.public), "private": over(halves.private)}
+    return {"summary": out, "record": dict(record)}
+
+
 @dataclass(frozen=True)
 class Scored:
     """A scored file: its result, and its per-window errors on each half (what paired verdicts compare)."""
@@ -69,6 +92,7 @@ class Scorer:
     dataset: Path
     key: bytes
     _sets: dict[int, PhaseSet] = field(default_factory=dict)
+    _bounds: dict[int, FollowAheadRecord] = field(default_factory=dict)
 
     def phase_set(self, phase: Phase) -> PhaseSet:
         """The phase's scored set (loaded on first use)."""
@@ -97,6 +121,24 @@ class Scorer:
         if private is not None:
             summaries["private"] = summary(private)
         result = Result(record=dict(record), public=dict(public), private=None if private is None else dict(private),
-                        summary=summaries, protocol_sha256=ps.protocol.sha256, scorer_version=__version__,
-                        worker="")  # fmt: skip
+                        summary=summaries, followahead=self.followahead(pred, phase),
+                        protocol_sha256=ps.protocol.sha256, scorer_version=__version__, worker="")  # fmt: skip
         return Scored(result=result, errors=half_errors(pred, ps))
+
+    def followahead(self, pred: Prediction, phase: Phase) -> dict[str, Any] | None:
+        """The follow-ahead figures of a validated file of a phase (None when the phase has no such board).
+
+        The myopic and ground-truth rows do not depend on the file: they are driven for the phase's first file
+        in this process and copied for the next ones.
+
+        Raises:
+            SubmissionError: the file's metadata names another dataset.
+        """
+        if not phase.followahead:
+            return None
+        ps = self.phase_set(phase)
+        record = score_followahead(pred, ps.dataset, ps.split, ps.set_name, ps.protocol,
+                                   served=ps.truth.index if ps.hidden else None,
+                                   bounds=self._bounds.get(phase.id))  # fmt: skip
+        self._bounds.setdefault(phase.id, record)
+        return followahead_result(record, ps)

@@ -82,7 +82,7 @@ def _write_phases(db: Database, config: SiteConfig) -> None:
                 name=p.name, split=p.split, set_name=p.set_name, protocol=p.protocol, opens_at=p.opens,
                 closes_at=p.closes, public=p.public, hidden=p.hidden, private_share=p.private_share,
                 per_day=p.limits.per_day, total=p.limits.total, in_flight=p.limits.in_flight,
-                count_failed=p.limits.count_failed, max_upload_mb=p.max_upload_mb,
+                count_failed=p.limits.count_failed, max_upload_mb=p.max_upload_mb, followahead=p.followahead,
             ))  # fmt: skip
 
 

@@ -41,11 +41,13 @@ ALLOWED = {
     "benchmark": {BASE, "format", "benchmark"},
     "sim": {BASE, "format", "raw", "benchmark", "sim"},
     "models": {BASE, "format", "benchmark", "models"},
-    "viewer": {BASE, "format", "benchmark", "viewer"},
+    # the viewer draws the follow-ahead planner's plans of a window
+    "viewer": {BASE, "format", "benchmark", "followahead", "viewer"},
     # the task score: reads prediction files and sequences, the rig profile for the robot; never the simulator
     "followahead": {BASE, "format", "raw", "benchmark", "followahead"},
     "figures": {BASE, "format", "benchmark", "figures"},
-    "leaderboard": {BASE, "format", "benchmark", "models", "leaderboard"},
+    # the follow-ahead board: the worker scores every file on the task too
+    "leaderboard": {BASE, "format", "benchmark", "models", "followahead", "leaderboard"},
 }
 
 

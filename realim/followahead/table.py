@@ -12,6 +12,7 @@ __all__ = [
     "FollowAheadRecord",
     "SequenceFigures",
     "format_table",
+    "pool",
     "summarise",
 ]
 
@@ -68,6 +69,27 @@ def summarise(figures: list[FrameFigures]) -> ControllerFigures:
         "tracking_time": round(float(detected.mean()), 4) if detected.size else 0.0,
         "distance": round(float(np.nanmean(distance)), 4) if detected.any() else None,
         "frames": int(area.size),
+    }
+
+
+def pool(rows: list[ControllerFigures]) -> ControllerFigures:
+    """One controller's figures over several sets of frames (e.g. the sequences of a half), from their summaries.
+
+    Area and Tracking time are weighted by frames, Distance by detected frames (tracking time x frames), as
+    `summarise` weights them; the result differs from summarising the frames themselves only by the summaries'
+    rounding (4 decimals).
+    """
+    frames = np.array([r["frames"] for r in rows], dtype=np.float64)
+    total = float(frames.sum())
+    if total == 0:
+        return {"area": 0.0, "tracking_time": 0.0, "distance": None, "frames": 0}
+    detected = np.array([r["tracking_time"] for r in rows]) * frames
+    seen = [(r["distance"], d) for r, d in zip(rows, detected, strict=True) if r["distance"] is not None and d > 0]
+    return {
+        "area": round(float(np.dot([r["area"] for r in rows], frames) / total), 4),
+        "tracking_time": round(float(detected.sum() / total), 4),
+        "distance": round(sum(v * d for v, d in seen) / sum(d for _, d in seen), 4) if seen else None,
+        "frames": int(total),
     }
 
 

@@ -6,6 +6,10 @@ window's last history frame (the robot's "now") the controller sees the history,
 prediction file's forecast of that window, the DP + ground truth planner the window's true future. Runs of
 consecutive windows are episodes: each starts with the robot placed ahead of the person (the same pose for all
 three controllers) and scores every frame of the run.
+
+A hidden phase of the benchmark server serves only windows far apart (realim.benchmark.hidden): there each served
+window is an episode of its own, from its "now" to the end of its future, and both DP planners replan every frame
+on that one window's future as it ages (the part still ahead, the person held at its end).
 """
 
 import dataclasses
@@ -14,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum, unique
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 
@@ -26,7 +31,7 @@ from realim.followahead.body import BodyParams, FrameFigures, view_figures
 from realim.followahead.dp import DPParams, Lattice, build_lattice, plan_dp
 from realim.followahead.myopic import MyopicController, MyopicParams, PersonFilter
 from realim.followahead.robot import FreeSpace, RobotModel, safe_step
-from realim.followahead.table import CONTROLLERS, ControllerFigures, FollowAheadRecord, SequenceFigures, summarise
+from realim.followahead.table import CONTROLLERS, FollowAheadRecord, SequenceFigures, summarise
 from realim.followahead.view import ViewModel
 from realim.format.dataset import DatasetReader
 from realim.format.maps import OccupancyGrid
@@ -41,10 +46,12 @@ __all__ = [
     "Episode",
     "TaskParams",
     "TaskSetup",
+    "check_task",
     "drive_episode",
     "episodes_of",
     "person_yaw",
     "score_followahead",
+    "served_episodes",
     "start_pose",
 ]
 
@@ -124,12 +131,16 @@ class Episode:
     """A run of consecutive windows of one sequence.
 
     Attributes:
-        frames: (n,) the protocol-grid frames the robot acts at (each window's last history frame), consecutive.
-        windows: (n,) the windows' flat indices in the set's window index (rows of the prediction).
+        frames: (n,) the protocol-grid frames the robot acts at, consecutive.
+        windows: (n,) the flat index (row of the prediction) of the window whose future the planners use at each
+            frame.
+        lags: (n,) frames from that window's last history frame to the frame; None: all 0 (every frame is its
+            own window's "now", as with stride-1 windows).
     """
 
     frames: NDArrayInt
     windows: NDArrayInt
+    lags: NDArrayInt | None = None
 
 
 @dataclass(frozen=True)
@@ -225,6 +236,24 @@ def start_pose(setup: TaskSetup, person_xy_m: NDArrayFloat, person_yaw_rad: floa
     raise ProtocolError(msg)
 
 
+def served_episodes(index: WindowIndex, seq: int) -> list[Episode]:
+    """The episodes of a sequence whose windows are far apart (a hidden phase's): one per window, from its last
+    history frame to its last future frame, every frame planned on that window's future."""
+    lags = np.arange(index.protocol.future + 1)
+    now = index.protocol.history - 1
+    return [
+        Episode(frames=int(start) + now + lags, windows=np.full(lags.size, index.offsets[seq] + i), lags=lags)
+        for i, start in enumerate(index.starts[seq])
+    ]
+
+
+def _ahead(future: NDArrayFloat, lag: int) -> NDArrayFloat:
+    """The part of a (F, 18, 3) future still ahead `lag` frames after its "now", the last frame held to length F."""
+    if lag == 0:
+        return future
+    return np.concatenate([future[lag:], np.repeat(future[-1:], lag, axis=0)])
+
+
 StepLaw = Callable[[int, NDArrayF64], tuple[float, float, NDArrayF64 | None]]
 
 
@@ -307,12 +336,15 @@ def _law(
         msg = "the DP + forecast controller needs the prediction's forecasts"
         raise ValueError(msg)
 
+    lags = np.zeros(frames.size, dtype=np.int64) if episode.lags is None else episode.lags
+
     def dp(i: int, pose: NDArrayF64) -> tuple[float, float, NDArrayF64 | None]:
-        t = int(frames[i])
+        t, lag = int(frames[i]), int(lags[i])
         if controller is Controller.DP_FORECAST:
-            ahead = np.asarray(forecasts[episode.windows[i]])  # type: ignore[index]
-        else:
-            ahead = joints[t + 1 : t + 1 + setup.protocol.future]
+            future = np.asarray(forecasts[episode.windows[i]])  # type: ignore[index]
+        else:  # the same window's true future: the bound differs from the forecast only in what it knows
+            future = joints[t - lag + 1 : t - lag + 1 + setup.protocol.future]
+        ahead = _ahead(future, lag)
         now_yaw = float(person_yaw(joints[t : t + 1], root[t - 1], yaw0)[0])
         xy, yaw = _stage_future(setup, ahead, root[t], now_yaw)
         plan = plan_dp(setup.lattice, setup.view, setup.free, setup.robot, pose, xy, yaw)
@@ -341,6 +373,32 @@ def _checked_prediction(
     return pred
 
 
+def check_task(dataset: DatasetReader, index: WindowIndex, rig: RigProfile | None = None) -> RigProfile:
+    """Check that a set can be scored on the task at all, before any prediction is read.
+
+    Returns:
+        The rig (the default profile, jiang2024, if None).
+
+    Raises:
+        ProtocolError: the set has no windows, or a sequence has no skeleton.
+        ConvertError: the rig profile gives no base.
+    """
+    rig = rig or load_rig()
+    RobotModel.from_rig(rig)
+    if len(index) == 0:
+        msg = f"no windows to drive under protocol '{index.protocol.name}'"
+        raise ProtocolError(msg)
+    for seq_id in index.sequence_ids:
+        joints = dataset.sequence(seq_id).meta.joints_present
+        if len(joints) < NUM_JOINTS:
+            msg = f"sequence {seq_id} is path-only (joints {list(joints)}); the view needs a skeleton"
+            raise ProtocolError(msg)
+    return rig
+
+
+BOUNDS: Final = (Controller.MYOPIC, Controller.DP_TRUTH)
+
+
 def score_followahead(
     prediction: Path | Prediction,
     dataset: DatasetReader,
@@ -350,6 +408,8 @@ def score_followahead(
     *,
     rig: RigProfile | None = None,
     params: TaskParams | None = None,
+    served: WindowIndex | None = None,
+    bounds: FollowAheadRecord | None = None,
 ) -> FollowAheadRecord:
     """The follow-ahead task score of a prediction file: Table III's figures for the three controllers.
 
@@ -357,58 +417,69 @@ def score_followahead(
 
     Args:
         prediction: a prediction file (validated here, as `realim score` does), or one read_prediction returned
-            for the same set.
+            for the same windows.
         dataset: the dataset the file forecasts.
         split: the split name (or split file).
         set_name: the scored set ("test").
-        protocol: the protocol the file was made for; its stride must be 1 (the robot acts every frame).
+        protocol: the protocol the file was made for; its stride must be 1 (the robot acts every frame) unless
+            `served` is given.
         rig: the robot (base and rear camera); the default profile, jiang2024, if None.
         params: the task settings; the defaults if None.
+        served: the windows a hidden phase serves (realim.benchmark.hidden.hidden_index), far apart: each is
+            driven alone from its last history frame to its last future frame (`served_episodes`) and the file
+            must hold exactly these windows. None: every stride-1 window of the set, in runs (`episodes_of`).
+        bounds: an earlier record of the same windows and settings: its myopic and ground-truth rows, which do
+            not depend on the file, are copied instead of driven again (the server's cache).
 
     Returns:
         The JSON-ready record (schemas/followahead.schema.json).
 
     Raises:
-        ProtocolError: the protocol's stride is not 1, the set has no windows, or a sequence has no skeleton.
+        ProtocolError: the protocol's stride is not 1 (without `served`), the set has no windows, or a sequence
+            has no skeleton.
         SubmissionError: the file fails validation, or was made for another dataset.
         ConvertError: the rig profile gives no base.
+        ValueError: `bounds` is a record of other windows or settings.
     """
-    if protocol.stride != 1:
+    if served is None and protocol.stride != 1:
         msg = f"protocol '{protocol.name}' has stride {protocol.stride}; follow-ahead acts every frame (stride 1)"
         raise ProtocolError(msg)
     params = params or TaskParams()
-    rig = rig or load_rig()
-    RobotModel.from_rig(rig)  # a rig without a base fails before any reading
-    index = split_index(dataset, split, set_name, protocol)
+    index = split_index(dataset, split, set_name, protocol) if served is None else served
     if len(index) == 0:
         msg = f"split '{split}' set '{set_name}' has no windows under protocol '{protocol.name}'"
         raise ProtocolError(msg)
+    rig = check_task(dataset, index, rig)
     pred = _checked_prediction(prediction, dataset, split, set_name, index)
-    overall: dict[Controller, list[FrameFigures]] = {c: [] for c in Controller}
+    drive = [c for c in Controller if bounds is None or c not in BOUNDS]
+    overall: dict[Controller, list[FrameFigures]] = {c: [] for c in drive}
     per_sequence: dict[str, SequenceFigures] = {}
     settings: dict[str, object] = {}
     for s, seq_id in enumerate(index.sequence_ids):
-        reader = dataset.sequence(seq_id)
-        if len(reader.meta.joints_present) < NUM_JOINTS:
-            msg = (
-                f"sequence {seq_id} is path-only (joints {list(reader.meta.joints_present)}); the view needs a skeleton"
-            )
-            raise ProtocolError(msg)
-        setup = TaskSetup.make(rig, reader.grid, params, protocol)
-        settings = settings or _settings(setup, rig)
-        episodes = episodes_of(index, s, max(2, round(params.episode_s * protocol.rate_hz)))
+        setup = TaskSetup.make(rig, dataset.sequence(seq_id).grid, params, protocol)
+        settings = settings or {**_settings(setup, rig), "windows": "served" if served is not None else "every"}
+        if served is None:
+            episodes = episodes_of(index, s, max(2, round(params.episode_s * protocol.rate_hz)))
+        else:
+            episodes = served_episodes(index, s)
         track = index.tracks[s]
-        figs = {c: [drive_episode(setup, c, track, ep, pred.joints).figures for ep in episodes] for c in Controller}
-        for c in Controller:
+        figs = {c: [drive_episode(setup, c, track, ep, pred.joints).figures for ep in episodes] for c in drive}
+        for c in drive:
             overall[c] += figs[c]
+        rows = {c.value: summarise(figs[c]) for c in drive}
+        if bounds is not None:
+            rows |= {c.value: bounds["per_sequence"][seq_id][c.value] for c in BOUNDS}  # type: ignore[literal-required]
         per_sequence[seq_id] = {
             "frames": int(sum(ep.frames.size for ep in episodes)),
             "episodes": len(episodes),
-            "myopic": summarise(figs[Controller.MYOPIC]),
-            "dp_forecast": summarise(figs[Controller.DP_FORECAST]),
-            "dp_truth": summarise(figs[Controller.DP_TRUTH]),
+            "myopic": rows["myopic"],
+            "dp_forecast": rows["dp_forecast"],
+            "dp_truth": rows["dp_truth"],
         }
-    summary: dict[str, ControllerFigures] = {c.value: summarise(overall[c]) for c in Controller}
+    summary = {c.value: summarise(overall[c]) for c in drive}
+    if bounds is not None:
+        _check_bounds(bounds, per_sequence, settings, protocol)
+        summary |= {c.value: bounds["overall"][c.value] for c in BOUNDS}
     return {
         "task": "realim-followahead",
         "protocol": protocol.name,
@@ -426,6 +497,22 @@ def score_followahead(
         "settings": settings,
         "scorer": {"name": "realim", "version": __version__},
     }
+
+
+def _check_bounds(
+    bounds: FollowAheadRecord, per_sequence: dict[str, SequenceFigures], settings: dict[str, object], protocol: Protocol
+) -> None:
+    """Refuse bounds taken from a record of other windows, settings, protocol or scorer version."""
+    same = (
+        bounds["protocol_sha256"] == protocol.sha256
+        and bounds["settings"] == settings
+        and bounds["scorer"]["version"] == __version__
+        and {k: (v["frames"], v["episodes"]) for k, v in bounds["per_sequence"].items()}
+        == {k: (v["frames"], v["episodes"]) for k, v in per_sequence.items()}
+    )
+    if not same:
+        msg = "bounds: the record is of other windows, settings, protocol or scorer version; drive the bounds afresh"
+        raise ValueError(msg)
 
 
 def _settings(setup: TaskSetup, rig: RigProfile) -> dict[str, object]:
