@@ -13,14 +13,8 @@ from typing import Any
 import numpy as np
 
 from realim import __version__
-from realim.benchmark.localmap import (
-    local_maps_from_cloud,
-    local_maps_from_grid,
-    obstacle_points,
-    partial_map,
-    unknown_map,
-)
-from realim.benchmark.protocol import MapSource, Protocol
+from realim.benchmark.localmap import LocalMapper, partial_map, unknown_map
+from realim.benchmark.protocol import Protocol
 from realim.benchmark.windows import WindowIndex, actor_frames, split_index, to_actor
 from realim.format.dataset import DatasetReader
 from realim.io import atomic_file, write_npz
@@ -66,8 +60,8 @@ class WindowBatch:
 class WindowDataset:
     """The windows of one set of a dataset split, with their inputs, as numpy arrays.
 
-    Local maps are computed once for every window when the dataset is opened (each sequence's cloud is
-    reduced to obstacle points once), so batches are plain indexing.
+    Local maps are computed once for every window when the dataset is opened (each environment's cloud is
+    read and reduced to obstacle points once, however many sequences share it), so batches are plain indexing.
     """
 
     def __init__(
@@ -92,13 +86,10 @@ class WindowDataset:
     def _local_maps(self, dataset: DatasetReader, variant: MapVariant) -> NDArrayF32:
         spec = self.protocol.local_map
         out = np.empty((len(self), spec.size, spec.size), dtype=np.float32)
+        mapper = LocalMapper(self.protocol)
         for s, seq_id in enumerate(self.index.sequence_ids):
             sel = slice(int(self.index.offsets[s]), int(self.index.offsets[s + 1]))
-            reader = dataset.sequence(seq_id)
-            if spec.source is MapSource.CLOUD:
-                out[sel] = local_maps_from_cloud(obstacle_points(reader.cloud, spec), spec, self.T_map_actor[sel])
-            else:
-                out[sel] = local_maps_from_grid(reader.grid, spec, self.T_map_actor[sel])
+            out[sel] = mapper.maps(dataset.sequence(seq_id), self.T_map_actor[sel])
         if variant is MapVariant.PARTIAL:
             return partial_map(out, spec)
         if variant is MapVariant.UNKNOWN:

@@ -5,18 +5,21 @@ x in [-extent + j * cell, -extent + (j + 1) * cell) and likewise y with i, in th
 > 0 occupied (occupied-voxel counts, or 1), `unknown_value` unknown.
 """
 
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
 
-from realim.benchmark.protocol import LocalMapSpec, MapValues
+from realim.benchmark.protocol import LocalMapSpec, MapSource, MapValues, Protocol
+from realim.errors import ProtocolError
 from realim.format.maps import OccupancyGrid
-from realim.format.sequence import PointCloud
+from realim.format.sequence import PointCloud, SequenceReader
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
 
 __all__ = [
     "REDUCE_M",
+    "LocalMapper",
     "ObstaclePoints",
     "cell_centers_actor",
     "local_maps_from_cloud",
@@ -30,6 +33,7 @@ __all__ = [
 # 0.2 m cells is unchanged by it, and each window then bins a few thousand points instead of tens of thousands.
 REDUCE_M: Final = 0.05
 _CHUNK: Final = 64  # windows binned together
+_HELD_ENVIRONMENTS: Final = 4  # reduced clouds a LocalMapper keeps (sequences come grouped by building)
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,46 @@ def local_maps_from_cloud(obstacles: ObstaclePoints, spec: LocalMapSpec, T_map_a
         counts = np.bincount(voxel // n_z, minlength=len(near) * n * n).reshape(len(near), n, n)
         out[start : start + len(near)] = counts
     return (out > 0).astype(np.float32) if spec.values is MapValues.BINARY else out
+
+
+class LocalMapper:
+    """The protocol's local maps of windows of many sequences, each environment prepared once: the cloud of an
+    environment shared by several sequences is read and reduced to obstacle points once (`environment_key`).
+    """
+
+    def __init__(self, protocol: Protocol) -> None:
+        self.protocol = protocol
+        self._obstacles: OrderedDict[str, ObstaclePoints] = OrderedDict()
+
+    def maps(self, reader: SequenceReader, T_map_actor: NDArrayFloat) -> NDArrayF32:
+        """Local maps of windows of one sequence.
+
+        Args:
+            reader: the sequence.
+            T_map_actor: (W, 4, 4) actor frames of its windows.
+
+        Returns:
+            (W, size, size) float32 maps.
+
+        Raises:
+            ProtocolError: the protocol builds local maps from a cloud and the sequence has none.
+        """
+        spec = self.protocol.local_map
+        if spec.source is MapSource.GRID:
+            return local_maps_from_grid(reader.grid, spec, T_map_actor)
+        if not reader.has_cloud:
+            msg = (
+                f"{reader.path}: sequence '{reader.id}' has no point cloud (a map only), but protocol "
+                f"'{self.protocol.name}' builds local maps from one (local_map.source 'cloud'); use a protocol "
+                "whose local_map.source is 'grid'"
+            )
+            raise ProtocolError(msg)
+        key = reader.environment_key
+        if key not in self._obstacles:
+            self._obstacles[key] = obstacle_points(reader.cloud, spec)
+            while len(self._obstacles) > _HELD_ENVIRONMENTS:
+                self._obstacles.popitem(last=False)
+        return local_maps_from_cloud(self._obstacles[key], spec, T_map_actor)
 
 
 def cell_centers_actor(spec: LocalMapSpec, *, sub: int = 1) -> NDArrayF64:

@@ -25,7 +25,6 @@ class PointCloud:
     colors: NDArrayU8
 
 
-
 def write_cloud(path: Path, cloud: PointCloud) -> None:
     """Write a coloured cloud as binary PLY (float32 xyz, uint8 rgb)."""
     import open3d as o3d  # slow import, kept off the CLI's start-up path

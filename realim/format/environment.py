@@ -30,6 +30,7 @@ __all__ = [
     "EnvironmentCache",
     "EnvironmentReader",
     "cloud_description",
+    "environment_manifest",
     "file_records",
     "map_record",
     "write_environment",
@@ -103,20 +104,49 @@ def write_environment(env: Environment, folder: Path) -> dict[str, Any]:
         The manifest written.
     """
     names = write_environment_files(env.grid, env.cloud, folder)
-    manifest = {
-        "format": ENVIRONMENT_FORMAT,
-        "format_version": ENVIRONMENT_VERSION,
-        "id": env.id,
-        "building": env.building,
-        "absent": [] if env.cloud is not None else ["cloud"],
-        "map": map_record(env.grid),
-        "arrays": {} if env.cloud is None else {f"{CLOUD_FILE}:vertex": cloud_description(env.cloud)},
-        "files": file_records(folder, names),
-        "source": env.source,
-        "converter": {"name": "realim", "version": __version__},
-    }
+    manifest = environment_manifest(
+        env.id,
+        env.building,
+        map_spec=map_record(env.grid),
+        cloud=None if env.cloud is None else cloud_description(env.cloud),
+        files=file_records(folder, names),
+        source=env.source,
+    )
     write_json(folder / ENVIRONMENT_FILE, manifest)
     return manifest
+
+
+def environment_manifest(
+    env_id: str,
+    building: str,
+    *,
+    map_spec: dict[str, Any],
+    cloud: dict[str, Any] | None,
+    files: dict[str, dict[str, Any]],
+    source: dict[str, Any],
+) -> dict[str, Any]:
+    """The environment.json content (schemas/environment.schema.json).
+
+    Args:
+        env_id: environment id.
+        building: its building.
+        map_spec: the `map` record (`map_record`).
+        cloud: the cloud's `arrays` entry (`cloud_description`), or None without a cloud.
+        files: `{name: {sha256, bytes}}` of its files.
+        source: provenance.
+    """
+    return {
+        "format": ENVIRONMENT_FORMAT,
+        "format_version": ENVIRONMENT_VERSION,
+        "id": env_id,
+        "building": building,
+        "absent": [] if cloud is not None else ["cloud"],
+        "map": map_spec,
+        "arrays": {} if cloud is None else {f"{CLOUD_FILE}:vertex": cloud},
+        "files": files,
+        "source": source,
+        "converter": {"name": "realim", "version": __version__},
+    }
 
 
 class EnvironmentReader:

@@ -16,14 +16,15 @@ SPEED_WINDOW_S = 0.2  # speeds from displacements over this window, so 30 Hz jit
 
 @dataclass(frozen=True)
 class SequenceSummary:
-    """Figures of one sequence (SI units; coverage is a fraction)."""
+    """Figures of one sequence (SI units; coverage is a fraction); the robot's and the cloud's are None for a
+    sequence without them."""
 
     id: str
     building: str
     actor: str
     duration_s: float
     human_rate_hz: float
-    robot_rate_hz: float
+    robot_rate_hz: float | None
     human_frames: int
     coverage: float
     gaps: int
@@ -34,11 +35,11 @@ class SequenceSummary:
     speed_mean_m_s: float
     speed_p95_m_s: float
     speed_max_m_s: float
-    robot_distance_m: float
-    robot_person_distance_median_m: float
+    robot_distance_m: float | None
+    robot_person_distance_median_m: float | None
     map_extent_m: tuple[float, float]
     free_area_m2: float
-    cloud_points: int
+    cloud_points: int | None
 
 
 def _speeds(t: NDArrayFloat, xy: NDArrayFloat) -> NDArrayFloat:
@@ -52,15 +53,13 @@ def _speeds(t: NDArrayFloat, xy: NDArrayFloat) -> NDArrayFloat:
 
 def summarize_sequence(reader: SequenceReader) -> SequenceSummary:
     """Compute a sequence's summary (loads every part except nothing it does not need)."""
-    h, r, grid = reader.human, reader.robot, reader.grid
+    h, grid = reader.human, reader.grid
     t = h.t
     dt = float(np.median(np.diff(t)))
     steps = np.diff(t)
     gap_mask = steps > 1.5 * dt
     root_xy = h.root_map[:, :2].astype(np.float64)
     speeds = _speeds(t, root_xy)
-    robot_xy = r.T_map_base[:, :2, 3]
-    robot_at_human = np.stack([np.interp(t, r.t, robot_xy[:, 0]), np.interp(t, r.t, robot_xy[:, 1])], axis=1)
     x0, x1, y0, y1 = grid.extent_m
     observed = int((~h.interpolated).sum())
     duration = float(t[-1] - t[0])
@@ -70,7 +69,7 @@ def summarize_sequence(reader: SequenceReader) -> SequenceSummary:
         actor=reader.meta.actor,
         duration_s=duration,
         human_rate_hz=1.0 / dt,
-        robot_rate_hz=float(1.0 / np.median(np.diff(r.t))),
+        **_robot_figures(reader, root_xy),
         human_frames=int(t.size),
         coverage=min(1.0, observed / (round(duration / dt) + 1)),
         gaps=int(gap_mask.sum()),
@@ -81,12 +80,34 @@ def summarize_sequence(reader: SequenceReader) -> SequenceSummary:
         speed_mean_m_s=float(speeds.mean()) if speeds.size else 0.0,
         speed_p95_m_s=float(np.percentile(speeds, 95)) if speeds.size else 0.0,
         speed_max_m_s=float(speeds.max()) if speeds.size else 0.0,
-        robot_distance_m=float(np.linalg.norm(np.diff(robot_xy, axis=0), axis=1).sum()),
-        robot_person_distance_median_m=float(np.median(np.linalg.norm(robot_at_human - root_xy, axis=1))),
         map_extent_m=(x1 - x0, y1 - y0),
         free_area_m2=float(grid.free.sum()) * grid.resolution_m**2,
-        cloud_points=int(reader.cloud.points_map.shape[0]),
+        cloud_points=int(reader.cloud.points_map.shape[0]) if reader.has_cloud else None,
     )
+
+
+def _robot_figures(reader: SequenceReader, root_xy: NDArrayFloat) -> dict[str, float | None]:
+    """Robot rate (Hz), distance driven (m) and median robot-person distance (m); None without a robot.
+
+    Args:
+        reader: the sequence.
+        root_xy: (N, 2) the person's root on the floor at each human frame, `map`, metres.
+    """
+    if not reader.has_robot:
+        return dict.fromkeys(("robot_rate_hz", "robot_distance_m", "robot_person_distance_median_m"))
+    r, t = reader.robot, reader.human.t
+    robot_xy = r.T_map_base[:, :2, 3]
+    robot_at_human = np.stack([np.interp(t, r.t, robot_xy[:, 0]), np.interp(t, r.t, robot_xy[:, 1])], axis=1)
+    return {
+        "robot_rate_hz": float(1.0 / np.median(np.diff(r.t))),
+        "robot_distance_m": float(np.linalg.norm(np.diff(robot_xy, axis=0), axis=1).sum()),
+        "robot_person_distance_median_m": float(np.median(np.linalg.norm(robot_at_human - root_xy, axis=1))),
+    }
+
+
+def _fmt(value: float | None, spec: str, width: int) -> str:
+    """A table cell: the value in `spec`, or "n/a", right-aligned in `width`."""
+    return f"{'n/a' if value is None else format(value, spec):>{width}}"
 
 
 def summarize(path: Path) -> list[SequenceSummary]:
@@ -109,8 +130,8 @@ def format_summaries(summaries: list[SequenceSummary]) -> str:
         rows.append(
             f"{s.id:<14} {s.building:<5} {s.actor:<8} {s.duration_s:7.1f} {s.human_rate_hz:5.1f} {s.coverage:6.1%} "
             f"{s.gaps:4d} {s.distance_walked_m:9.1f} {s.speed_mean_m_s:6.2f} {s.speed_p95_m_s:6.2f} "
-            f"{s.speed_max_m_s:6.2f} {s.robot_person_distance_median_m:14.2f} "
-            f"{s.map_extent_m[0]:5.1f}x{s.map_extent_m[1]:<5.1f} {s.free_area_m2:8.0f} {s.cloud_points:9d}"
+            f"{s.speed_max_m_s:6.2f} {_fmt(s.robot_person_distance_median_m, '.2f', 14)} "
+            f"{s.map_extent_m[0]:5.1f}x{s.map_extent_m[1]:<5.1f} {s.free_area_m2:8.0f} {_fmt(s.cloud_points, 'd', 9)}"
         )
     if len(summaries) > 1:
         total = sum(s.duration_s for s in summaries)

@@ -353,9 +353,7 @@ def validate_sequence(
         problems.extend(_robot_problems(folder / sq.ROBOT_FILE, loaded[sq.ROBOT_FILE]))
     if isinstance(manifest.get("environment"), dict):
         problems.extend(
-            _shared_environment_problems(
-                folder, manifest, environments, checksums=checksums, whole=whole_environment
-            )
+            _shared_environment_problems(folder, manifest, environments, checksums=checksums, whole=whole_environment)
         )
     elif "environment" not in manifest:
         problems.extend(_map_problems(folder, manifest))

@@ -20,25 +20,30 @@ from realim.typing import NDArrayF32
 
 __all__ = ["forecast", "input_protocol", "predict_checkpoint"]
 
-_WINDOW_RULES = ("rate_hz", "history", "future", "stride", "max_interpolated_s")
+# What a model sees and says: its history's length and rate, and the length of the future it forecasts (at the
+# same rate). The rules that only pick which windows exist (stride, how gaps are bridged) may differ freely.
+_INPUT_RULES = ("rate_hz", "history", "future")
 
 
 def input_protocol(protocol: Protocol, ckpt: Checkpoint) -> Protocol:
     """The protocol whose windows are predicted, with the checkpoint's own rules for the model's inputs.
 
-    A model reads its inputs (actor frame, local map) the way it was trained, whichever protocol scores it;
-    the window set must be the same, so the grid and window lengths have to match.
+    A model reads its inputs (actor frame, local map) the way it was trained, whichever protocol scores it,
+    so those come from the checkpoint; its history and future must have the protocol's rate and lengths.
+    Stride and gap bridging choose which windows exist, not what a window holds, and come from the protocol.
 
     Raises:
-        ModelError: the protocol cuts other windows than the checkpoint was trained on.
+        ModelError: the protocol's history or future differ in rate or length from the checkpoint's.
     """
     trained = ckpt.protocol
     if protocol.sha256 == trained["sha256"]:
         return protocol
-    if differ := [k for k in _WINDOW_RULES if getattr(protocol, k) != trained[k]]:
+    if differ := [k for k in _INPUT_RULES if getattr(protocol, k) != trained[k]]:
+        held = ", ".join(f"{k} {trained[k]} vs {getattr(protocol, k)}" for k in differ)
         msg = (
             f"the checkpoint was trained under protocol '{trained['name']}', whose {', '.join(differ)} differ "
-            f"from '{protocol.name}'; predict with --protocol {trained['name']} or train under '{protocol.name}'"
+            f"from '{protocol.name}' ({held}): the model reads and forecasts windows of that rate and length; "
+            f"predict with --protocol {trained['name']} or train under '{protocol.name}'"
         )
         raise ModelError(msg)
     lm = dict(trained["local_map"])

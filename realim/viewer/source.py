@@ -73,15 +73,17 @@ class SequenceView:
         rig: rig profile of the recording.
         timeline: the human track's frames.
         joints_map: (N, 18, 3) float32 joints in `map`, metres; NaN where missing.
-        T_map_base: (N, 4, 4) float64 robot pose at each human frame (interpolated; held at the track's ends).
-        robot_xyz_map: (M, 3) float64 every recorded robot position in `map`, metres.
+        T_map_base: (N, 4, 4) float64 robot pose at each human frame (interpolated; held at the track's ends);
+            without a robot, the person's root on the floor (so views fall back to their default side).
+        robot_xyz_map: (M, 3) float64 every recorded robot position in `map`, metres (M = 0 without a robot).
         grid: the global occupancy map.
-        cloud: the points shown (every `cloud_stride`-th point of the file).
+        cloud: the points shown (every `cloud_stride`-th point of the file; none for a sequence without a cloud).
         cloud_total: points in the file.
         cloud_stride: 1, or the stride that brings the cloud under the point budget.
         origin: (3,) float64 `map` point shown at the scene's origin, metres.
         keyframes: keyframe images per camera (empty without a keyframes/ folder).
         cameras: the robot's cameras ("front", "rear") as the manifest records them (empty if it does not).
+        has_robot: False for a sequence recorded without a robot (format v1.1 `absent`).
     """
 
     id: str
@@ -97,10 +99,11 @@ class SequenceView:
     origin: NDArrayF64
     keyframes: dict[Camera, KeyframeSet]
     cameras: dict[str, MountedCamera]
+    has_robot: bool = True
 
 
 def load_view(folder: Path, *, max_points: int = MAX_POINTS) -> SequenceView:
-    """Read a sequence folder for display.
+    """Read a sequence folder for display (a sequence without a robot or a cloud shows without them).
 
     Args:
         folder: the sequence folder.
@@ -110,11 +113,48 @@ def load_view(folder: Path, *, max_points: int = MAX_POINTS) -> SequenceView:
         FormatError: the sequence is missing or malformed.
     """
     reader = SequenceReader(folder)
-    human, robot, cloud = reader.human, reader.robot, reader.cloud
+    human = reader.human
+    cloud = reader.cloud if reader.has_cloud else _NO_CLOUD
     total = int(cloud.points_map.shape[0])
     stride = max(1, math.ceil(total / max_points))
     if stride > 1:
         cloud = PointCloud(points_map=cloud.points_map[::stride], colors=cloud.colors[::stride])
+    T_map_base, robot_xyz_map = _robot_poses(reader)
+    return SequenceView(
+        id=reader.id,
+        rig=reader.meta.rig,
+        timeline=Timeline(human.t),
+        joints_map=human.joints_map,
+        T_map_base=T_map_base,
+        robot_xyz_map=robot_xyz_map,
+        grid=reader.grid,
+        cloud=cloud,
+        cloud_total=total,
+        cloud_stride=stride,
+        origin=scene_origin(cloud.points_map, human.root_map),
+        keyframes=find_keyframes(reader.path),
+        cameras=reader.meta.cameras,
+        has_robot=reader.has_robot,
+    )
+
+
+_NO_CLOUD: Final = PointCloud(points_map=np.zeros((0, 3), dtype=np.float32), colors=np.zeros((0, 3), dtype=np.uint8))
+
+
+def _robot_poses(reader: SequenceReader) -> tuple[NDArrayF64, NDArrayF64]:
+    """(N, 4, 4) robot pose at each human frame and (M, 3) every recorded robot position, `map`, metres.
+
+    Without a robot: the person's root on the floor (identity rotation) and no positions.
+
+    Raises:
+        FormatError: robot.npz holds no poses.
+    """
+    human = reader.human
+    if not reader.has_robot:
+        T = np.repeat(np.eye(4)[None], human.t.size, axis=0)
+        T[:, :2, 3] = human.root_map[:, :2]
+        return T, np.zeros((0, 3))
+    robot = reader.robot
     if robot.t.size == 0:
         msg = f"{reader.path}: robot.npz holds no poses; the viewer needs at least one"
         raise FormatError(msg)
@@ -123,18 +163,4 @@ def load_view(folder: Path, *, max_points: int = MAX_POINTS) -> SequenceView:
         if robot.t.size > 1
         else np.repeat(robot.T_map_base, human.t.size, axis=0)
     )
-    return SequenceView(
-        id=reader.id,
-        rig=reader.meta.rig,
-        timeline=Timeline(human.t),
-        joints_map=human.joints_map,
-        T_map_base=T_map_base,
-        robot_xyz_map=robot.T_map_base[:, :3, 3],
-        grid=reader.grid,
-        cloud=cloud,
-        cloud_total=total,
-        cloud_stride=stride,
-        origin=scene_origin(cloud.points_map, human.root_map),
-        keyframes=find_keyframes(reader.path),
-        cameras=reader.meta.cameras,
-    )
+    return T_map_base, robot.T_map_base[:, :3, 3]

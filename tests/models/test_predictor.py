@@ -72,7 +72,7 @@ def test_a_protocol_with_other_windows_is_refused(checkpoint: Path, sim_dataset:
     doc.update(name="ped", rate_hz=2.5, history=8, future=12)
     doc["horizons"] = [{"label": "1.0s", "seconds": 1.2}]
     doc["means"] = [{"label": "mean", "up_to_seconds": 4.8}]
-    with pytest.raises(ModelError, match="rate_hz, history, future differ from 'ped'; predict with --protocol realim"):
+    with pytest.raises(ModelError, match=r"rate_hz, history, future differ from 'ped' \(rate_hz 5.0 vs 2.5, history"):
         predict_checkpoint(checkpoint, open_dataset(sim_dataset), "default", "test", protocol_from_json(doc))
 
 
