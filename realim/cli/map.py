@@ -141,9 +141,13 @@ def write_environment(
 @click.argument("database", type=existing_path)
 @click.option("-o", "--out", type=new_path, required=True, help="Folder to create (cloud.ply, map.yaml/.pgm, report).")
 @click.option("--rig", default="jiang2024", show_default=True, help="Rig whose Grid/* limits apply without Info.")
-@click.option("--decimation", default=4, show_default=True, type=click.IntRange(1), help="Use every n-th depth pixel.")
-@click.option("--max-depth-m", default=4.0, show_default=True, type=_POSITIVE, help="Farthest depth used, metres.")
-@click.option("--voxel-m", default=0.05, show_default=True, type=_POSITIVE, help="Voxel edge of the cloud, metres.")
+@click.option(
+    "--decimation",
+    type=click.IntRange(1),
+    help="Use every n-th depth pixel [default: the converter's, 4 as rtabmap-export].",
+)
+@click.option("--max-depth-m", type=_POSITIVE, help="Farthest depth used, metres [default: the converter's, 4 m].")
+@click.option("--voxel-m", type=_POSITIVE, help="Voxel edge of the cloud, metres [default: the converter's, 5 cm].")
 @click.option(
     "--min-confidence",
     default=0,
@@ -152,7 +156,13 @@ def write_environment(
     help="Leave out depth pixels below this Data.depth_confidence (0-100; rtabmap 0.22+ databases).",
 )
 def map_command(
-    database: Path, out: Path, rig: str, decimation: int, max_depth_m: float, voxel_m: float, min_confidence: int
+    database: Path,
+    out: Path,
+    rig: str,
+    decimation: int | None,
+    max_depth_m: float | None,
+    voxel_m: float | None,
+    min_confidence: int,
 ) -> None:
     """Write the environment of an rtabmap database to OUT: cloud, occupancy map, report.
 
@@ -167,7 +177,8 @@ def map_command(
     from realim.converters.environment import CloudParams
     from realim.raw.rig import load_rig
 
-    params = CloudParams(decimation=decimation, max_depth_m=max_depth_m, voxel_m=voxel_m)
+    given = {"decimation": decimation, "max_depth_m": max_depth_m, "voxel_m": voxel_m}
+    params = dataclasses.replace(CloudParams(), **{k: v for k, v in given.items() if v is not None})
     report = write_environment(database, out, params, load_rig(rig).rtabmap_parameters, min_confidence=min_confidence)
     click.echo(
         f"wrote {out}: {report.cloud_points} points from {report.keyframes} keyframes ({report.poses} poses), "

@@ -126,3 +126,30 @@ def test_an_existing_output_is_never_overwritten(formats_recording: Path, tmp_pa
     code, _, stderr = run_map(formats_recording / f"{SEQ}.db", tmp_path / "env")
     assert code == 2 and "exists already, not overwriting" in stderr
     assert [p.name for p in (tmp_path / "env").iterdir()] == ["mine.txt"]
+
+
+def test_min_confidence_leaves_out_low_confidence_depth(formats_recording: Path, tmp_path: Path) -> None:
+    """A 0.22 database whose camera gives confidence: 100 on the left half of each depth image, 0 on the right."""
+    from realim.raw.rtabmap.codecs import compress_data, decode_depth
+
+    db = tmp_path / "v022.db"
+    shutil.copy(formats_recording / f"{SEQ}.db", db)
+    with sqlite3.connect(db) as con:
+        con.execute("ALTER TABLE Data ADD COLUMN depth_confidence BLOB")
+        con.execute("UPDATE Admin SET version = '0.22.1'")
+        for node_id, depth in con.execute("SELECT id, depth FROM Data").fetchall():
+            rows, cols = decode_depth(depth).shape
+            confidence = np.zeros((rows, cols), np.uint8)
+            confidence[:, : cols // 2] = 100
+            con.execute("UPDATE Data SET depth_confidence = ? WHERE id = ?", (compress_data(confidence), node_id))
+    con.close()
+    points = {}
+    for threshold in (0, 100):
+        out = tmp_path / f"env{threshold}"
+        result = CliRunner().invoke(cli, ["map", str(db), "-o", str(out), "--min-confidence", str(threshold)])
+        assert result.exit_code == 0, result.stderr
+        points[threshold] = read_cloud(out / "cloud.ply").points_map
+    assert run_map(formats_recording / f"{SEQ}.db", tmp_path / "plain")[0] == 0
+    reference = read_cloud(tmp_path / "plain" / "cloud.ply")
+    assert np.array_equal(points[0], reference.points_map)  # 0: every pixel, as without the column
+    assert 0.2 * len(points[0]) < len(points[100]) < 0.8 * len(points[0])  # the right halves left out
