@@ -4,6 +4,7 @@ __all__ = [
     "batch",
     "cameras",
     "clock",
+    "cluster",
     "convert",
     "database",
     "depthimage",

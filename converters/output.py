@@ -5,8 +5,9 @@ import uuid
 from pathlib import Path
 
 from realim.format.sequence import Sequence, write_sequence
+from realim.io import refuse_existing
 
-__all__ = ["write_replacing"]
+__all__ = ["move_replacing", "write_replacing"]
 
 
 def write_replacing(seq: Sequence, out: Path, *, force: bool) -> Path:
@@ -27,8 +28,24 @@ def write_replacing(seq: Sequence, out: Path, *, force: bool) -> Path:
         return write_sequence(seq, out)
     tmp = out.parent / f".{out.name}.new-{uuid.uuid4().hex[:8]}"
     write_sequence(seq, tmp)
+    return move_replacing(tmp, out, force=True)
+
+
+def move_replacing(folder: Path, out: Path, *, force: bool) -> Path:
+    """Move a complete folder to `out` (same file system); with force, an existing `out` is replaced.
+
+    Returns:
+        `out`.
+
+    Raises:
+        OutputExistsError: `out` exists and `force` is off.
+    """
+    if not (force and out.exists()):
+        refuse_existing(out)
+        folder.rename(out)
+        return out
     old = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
     out.rename(old)
-    tmp.rename(out)
+    folder.rename(out)
     shutil.rmtree(old, ignore_errors=True)
     return out

@@ -1,16 +1,64 @@
 """Commands that read raw recordings: convert (bags + rtabmap database -> canonical sequence) and inspect."""
 
+import dataclasses
 import json
+import shutil
+import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from realim.cli.options import existing_path, new_path
 
+if TYPE_CHECKING:
+    from realim.converters.options import ConvertOptions
+
 
 def _is_recording_folder(path: Path) -> bool:
     """A folder holding a recording's files (not itself a rosbag2 folder)."""
     return path.is_dir() and not (path / "metadata.yaml").is_file()
+
+
+def _convert_folders_on_cluster(folders: list[Path], out: Path, options: "ConvertOptions", workers: int) -> None:
+    """Convert recording folders into `out/<folder name>` as tasks of a local Dask cluster of `workers` processes.
+
+    Each sequence is staged in a hidden folder inside `out` and moved into place as its task ends well; the
+    failed ones are listed at the end.
+
+    Raises:
+        ConvertError: some recordings failed (the others are written).
+        OutputExistsError: an output exists and `options.force` is off (checked before converting anything).
+    """
+    from realim.converters.batch import BatchJob, find_recording
+    from realim.converters.cluster import batch_client, run_batch
+    from realim.converters.output import move_replacing
+    from realim.errors import ConvertError
+    from realim.io import refuse_existing
+
+    if not options.force:
+        for f in folders:
+            refuse_existing(out / f.name)
+    jobs = [
+        BatchJob(f.name, tuple(bags), db, dataclasses.replace(options, sequence_id=f.name, force=False, progress=False))
+        for f in folders
+        for bags, db in [find_recording(f)]
+    ]
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".convert-", dir=out)).resolve()
+    try:
+        with batch_client(None, workers) as client:
+            outcomes = run_batch(jobs, staging, client, keep_going=True, progress=options.progress)
+        for outcome in outcomes:
+            if outcome.folder is not None:
+                click.echo(f"wrote {move_replacing(outcome.folder, out / outcome.sequence_id, force=options.force)}")
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    failed = [o for o in outcomes if o.error is not None]
+    if failed:
+        why = "; ".join(f"{o.sequence_id} ({o.error})" for o in failed)
+        msg = f"{len(failed)} of {len(jobs)} recordings failed: {why}; the others were written"
+        raise ConvertError(msg)
 
 
 @click.command()
@@ -40,7 +88,8 @@ def _is_recording_folder(path: Path) -> bool:
     type=click.IntRange(1, 64),
     default=1,
     show_default=True,
-    help="Recordings converted in parallel, one process each (recording folders).",
+    help="Recordings converted in parallel, each a task of a local Dask cluster (recording folders; "
+    "needs the 'cluster' extra).",
 )
 @click.option(
     "--keyframes",
@@ -77,7 +126,7 @@ def convert(
         realim convert run3_0.bag run3_1.bag --rtabmap run3.db -o kl_f2_seq3 --actor a07
         realim convert recordings/* -o dataset --jobs 2
     """
-    from realim.converters.convert import ConvertOptions, convert_many, convert_recording, find_recording
+    from realim.converters.convert import ConvertOptions, convert_recording, find_recording
     from realim.converters.detector import load_detector
     from realim.errors import ConvertError
     from realim.raw.rig import load_rig
@@ -101,9 +150,12 @@ def convert(
         if database is not None or sequence_id is not None:
             msg = "--rtabmap and --id apply to one recording given as files; recording folders carry their own"
             raise ConvertError(msg)
-        work = [(*find_recording(f), out / f.name) for f in folders]
-        for path in convert_many(work, options, workers=jobs):
-            click.echo(f"wrote {path}")
+        if jobs > 1 and options.detector is None:
+            _convert_folders_on_cluster(folders, out, options, jobs)
+            return
+        for f in folders:  # one at a time; a detector's model stays in this process
+            bags, db = find_recording(f)
+            click.echo(f"wrote {convert_recording(bags, db, out / f.name, options)}")
         return
     if database is None:
         msg = "pass the recording's rtabmap database with --rtabmap DB (or give recording folders)"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from raw_recordings import SEQ, recording, rig_of
 
-from realim.converters.convert import ConvertOptions, convert_many, convert_recording, find_recording
+from realim.converters.convert import ConvertOptions, convert_recording, find_recording
 from realim.converters.detector import load_detector
 from realim.errors import ConvertError
 from realim.format.validate import validate_path
@@ -58,19 +58,3 @@ def test_yolov8_needs_ultralytics_and_local_weights(tmp_path: Path) -> None:
     except ImportError:
         with pytest.raises(ConvertError, match="needs the ultralytics package, which is not installed"):
             load_detector("yolov8", weights)
-
-
-def test_jobs_convert_recordings_in_parallel(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
-    rec = recording(tmp_path_factory, "formats")
-    bags, db = find_recording(rec)
-    jobs = []
-    for name in ("hx_f1_seq1", "hx_f1_seq2"):
-        (tmp_path / name).mkdir()
-        for p in [*bags, db]:
-            (tmp_path / name / p.name).symlink_to(p)
-        jobs.append((*find_recording(tmp_path / name), tmp_path / "out" / name))
-    written = convert_many(jobs, ConvertOptions(rig=rig_of("formats")), workers=2)
-    assert [p.name for p in written] == ["hx_f1_seq1", "hx_f1_seq2"]
-    assert all(validate_path(p) == [] for p in written)
-    a, b = (json.loads((p / "sequence.json").read_text()) for p in written)
-    assert a["id"] == "hx_f1_seq1" and b["files"] == a["files"]
