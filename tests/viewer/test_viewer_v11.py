@@ -10,6 +10,7 @@ import pytest
 from v11_data import shared_copy, without_parts
 
 from realim.format import environment as env_module
+from realim.format.cloud import read_cloud
 from realim.format.environment import ENVIRONMENTS
 from realim.format.sequence import SequenceReader
 from realim.viewer.app import ViewerApp, ViewerConfig, open_viewer
@@ -61,11 +62,9 @@ def test_switching_between_sequences_of_a_building_reads_its_cloud_once(
 ) -> None:
     shared = shared_copy(sim_dataset, tmp_path / "sim-im")
     reads: Counter[str] = Counter()
-    real: Callable[..., Any] = env_module.read_cloud
-
     def counted(path: Path) -> Any:
         reads[str(path)] += 1
-        return real(path)
+        return read_cloud(path)
 
     monkeypatch.setattr(env_module, "read_cloud", counted)
     ENVIRONMENTS.clear()
