@@ -37,13 +37,19 @@ from realim.cli.protocol_commands import protocol_option, set_option, split_opti
     help="Largest cloud sent to the browser; bigger clouds keep every k-th point.",
 )
 @click.option(
+    "--followahead",
+    type=click.Path(path_type=Path),
+    help="Prediction file the follow-ahead DP planner drives on for the selected window (plan drawn as arrows).",
+)
+@click.option(
     "--export",
     "export_out",
     type=new_path,
     help="Write a static scene instead of serving: .html (opens from disk) or .viser (viser's player).",
 )
 def view(path: Path, predictions: tuple[Path, ...], split: str, set_name: str, protocol: str, sequence: str | None,
-         host: str, port: int, max_points: int, export_out: Path | None) -> None:  # fmt: skip
+         host: str, port: int, max_points: int, followahead: Path | None,
+         export_out: Path | None) -> None:  # fmt: skip
     """Open a sequence or dataset in the browser: cloud, map, robot, skeleton on a timeline, forecasts.
 
     Prints the address to open; Ctrl-C stops the server. Prediction files are checked against the windows of
@@ -57,7 +63,8 @@ def view(path: Path, predictions: tuple[Path, ...], split: str, set_name: str, p
     from realim.viewer.app import ViewerConfig, run_viewer
 
     config = ViewerConfig(path=path, predictions=predictions, split=split, set_name=set_name, protocol=protocol,
-                          sequence=sequence, host=host, port=port, max_points=max_points)  # fmt: skip
+                          sequence=sequence, host=host, port=port, max_points=max_points,
+                          followahead=followahead)  # fmt: skip
     if export_out is None:
         run_viewer(config, echo=click.echo)
         return

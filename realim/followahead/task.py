@@ -53,6 +53,7 @@ __all__ = [
     "score_followahead",
     "served_episodes",
     "start_pose",
+    "window_episode",
 ]
 
 
@@ -104,12 +105,13 @@ class TaskSetup:
     protocol: Protocol
 
     @classmethod
-    def make(cls, rig: RigProfile, grid: OccupancyGrid, params: TaskParams, protocol: Protocol) -> "TaskSetup":
-        """The setup of a rig in a building under a protocol.
+    def make(cls, rig: RigProfile | None, grid: OccupancyGrid, params: TaskParams, protocol: Protocol) -> "TaskSetup":
+        """The setup of a rig (None: the default profile, jiang2024) in a building under a protocol.
 
         Raises:
             ConvertError: the rig profile gives no base.
         """
+        rig = rig or load_rig()
         robot = RobotModel.from_rig(rig)
         view = ViewModel(rig.rear.mounted, grid)
         lattice = build_lattice(params.dp, robot, view, 1.0 / protocol.rate_hz)
@@ -236,15 +238,25 @@ def start_pose(setup: TaskSetup, person_xy_m: NDArrayFloat, person_yaw_rad: floa
     raise ProtocolError(msg)
 
 
-def served_episodes(index: WindowIndex, seq: int) -> list[Episode]:
-    """The episodes of a sequence whose windows are far apart (a hidden phase's): one per window, from its last
-    history frame to its last future frame, every frame planned on that window's future."""
+def window_episode(index: WindowIndex, window: int) -> Episode:
+    """One window driven alone: from its last history frame to its last future frame, every frame planned on
+    that window's future (the part still ahead).
+
+    Args:
+        index: the window index.
+        window: the window's flat index (its row in a prediction).
+    """
+    _, start = index.locate(np.array([window]))
     lags = np.arange(index.protocol.future + 1)
-    now = index.protocol.history - 1
-    return [
-        Episode(frames=int(start) + now + lags, windows=np.full(lags.size, index.offsets[seq] + i), lags=lags)
-        for i, start in enumerate(index.starts[seq])
-    ]
+    return Episode(frames=int(start[0]) + index.protocol.history - 1 + lags, windows=np.full(lags.size, window),
+                   lags=lags)  # fmt: skip
+
+
+def served_episodes(index: WindowIndex, seq: int) -> list[Episode]:
+    """The episodes of a sequence whose windows are far apart (a hidden phase's): each window alone
+    (`window_episode`)."""
+    first = int(index.offsets[seq])
+    return [window_episode(index, first + i) for i in range(index.starts[seq].size)]
 
 
 def _ahead(future: NDArrayFloat, lag: int) -> NDArrayFloat:

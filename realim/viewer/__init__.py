@@ -8,6 +8,7 @@ __all__ = [
     "app",
     "browser",
     "export",
+    "followahead",
     "forecasts",
     "nodes",
     "panel",

@@ -19,8 +19,9 @@ from realim.benchmark.protocol import load_protocol
 from realim.errors import FormatError, ViewerError
 from realim.format.keyframes import Camera, read_jpeg
 from realim.typing import NDArrayInt
+from realim.viewer.followahead import WindowPlan, WindowPlanner, plan_readout
 from realim.viewer.forecasts import Forecasts, horizon_table, load_forecasts, rank_windows
-from realim.viewer.nodes import ColorMode, Layer, SequenceNodes
+from realim.viewer.nodes import WINDOW_LAYERS, ColorMode, Layer, SequenceNodes
 from realim.viewer.panel import NO_WINDOW, Jump, Panel, Step, build_panel, info_markdown, parse_sort, window_option
 from realim.viewer.server import server_url, start_server, stop_server
 from realim.viewer.source import MAX_POINTS, SequenceView, Source, load_view, open_source
@@ -59,6 +60,8 @@ class ViewerConfig:
         port: port to try first (the next free one is taken if busy).
         max_points: largest cloud sent to browsers (bigger ones keep every k-th point).
         point_size_m: initial point size, metres.
+        followahead: a prediction file whose forecasts the follow-ahead DP planner drives on for the selected
+            window (drawn as arrows); overlaid like `predictions` (added to them if not among them).
     """
 
     path: Path
@@ -71,6 +74,7 @@ class ViewerConfig:
     port: int = 8080
     max_points: int = MAX_POINTS
     point_size_m: float = 0.04
+    followahead: Path | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -88,6 +92,7 @@ class Inputs:
     source: Source
     forecasts: Forecasts | None
     first: str
+    planner: WindowPlanner | None = None
 
 
 def check_inputs(config: ViewerConfig) -> Inputs:
@@ -102,17 +107,22 @@ def check_inputs(config: ViewerConfig) -> Inputs:
     if config.sequence is not None and config.sequence not in source.sequences:
         msg = f"{config.path}: no sequence '{config.sequence}' (has {', '.join(source.sequences)}); fix --sequence"
         raise FormatError(msg)
-    forecasts = None
-    if config.predictions:
+    forecasts, planner = None, None
+    paths = list(config.predictions)
+    if config.followahead is not None and config.followahead not in paths:
+        paths.append(config.followahead)
+    if paths:
         if source.dataset is None:
             msg = f"{config.path}: prediction files need the dataset around the sequence; pass the dataset folder"
             raise FormatError(msg)
-        forecasts = load_forecasts(source.dataset, list(config.predictions), split=config.split,
-                                   set_name=config.set_name, protocol=load_protocol(config.protocol))  # fmt: skip
+        forecasts = load_forecasts(source.dataset, paths, split=config.split, set_name=config.set_name,
+                                   protocol=load_protocol(config.protocol))  # fmt: skip
+        if config.followahead is not None:
+            planner = WindowPlanner(source.dataset, forecasts, paths.index(config.followahead))
     # Without --sequence, open on the first sequence that has forecasts to show.
     forecast_ids = [] if forecasts is None else [i for i in forecasts.sequence_ids if i in source.sequences]
     first = config.sequence or (forecast_ids[0] if forecast_ids else next(iter(source.sequences)))
-    return Inputs(source=source, forecasts=forecasts, first=first)
+    return Inputs(source=source, forecasts=forecasts, first=first, planner=planner)
 
 
 def assign(handle: viser.GuiInputHandle[Any], value: object) -> None:
@@ -129,6 +139,8 @@ class ViewerApp:
         self.inputs = inputs
         self.config = config
         self.forecasts = inputs.forecasts
+        self.planner = inputs.planner
+        self.plan: WindowPlan | None = None  # the selected window's follow-ahead plan
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._playing = False
@@ -139,9 +151,11 @@ class ViewerApp:
         self._window_of_option: dict[str, int] = {}
         self.window: int | None = None
         with server.atomic():
-            self.nodes = SequenceNodes(server.scene, view, self.forecasts, point_size_m=config.point_size_m)
+            self.nodes = SequenceNodes(server.scene, view, self.forecasts, point_size_m=config.point_size_m,
+                                       followahead=self.planner is not None)  # fmt: skip
             self.panel: Panel = build_panel(server.gui, list(inputs.source.sequences), view, self.forecasts,
-                                            point_size_m=config.point_size_m)  # fmt: skip
+                                            point_size_m=config.point_size_m,
+                                            followahead=self.planner is not None)  # fmt: skip
             self._keyframe_gui = self._add_keyframe_gui(view)
             self._aim_initial_camera()
             self._wire()
@@ -281,7 +295,7 @@ class ViewerApp:
     def _on_layer_box(self, layer: Layer, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
         with self._lock:
             visible = bool(event.target.value)
-            needs_window = layer in (Layer.HISTORY, Layer.TRUTH)
+            needs_window = layer in WINDOW_LAYERS
             self.nodes.layers[layer].visible = visible and (self.window is not None or not needs_window)
 
     def _set_point_size(self, size_m: float) -> None:
@@ -336,7 +350,8 @@ class ViewerApp:
             with self.server.atomic():
                 self.nodes.remove()
                 self.nodes = SequenceNodes(self.server.scene, view, self.forecasts,
-                                           point_size_m=float(p.point_size.value))  # fmt: skip
+                                           point_size_m=float(p.point_size.value),
+                                           followahead=self.planner is not None)  # fmt: skip
                 self.nodes.set_color_mode(ColorMode(p.color_mode.value))
                 for layer, box in p.layers.items():
                     self.nodes.layers[layer].visible = box.value
@@ -414,6 +429,7 @@ class ViewerApp:
                 overlay.truth.visible = self.panel.layers[Layer.TRUTH].value
                 for handle, box in zip(overlay.predictions, w.files, strict=True):
                     handle.visible = box.value
+            self._show_plan(window)
             w.errors.content = f"**{fc.window_ids[window]}**, errors in mm\n\n" + horizon_table(fc, window)
             option = next((o for o, i in self._window_of_option.items() if i == window), None)
             if option is not None and w.window.value != option:
@@ -421,9 +437,22 @@ class ViewerApp:
             if move_timeline:
                 self.seek(self.view.timeline.frame_at(float(fc.present_s[window])))
 
+    def _show_plan(self, window: int) -> None:
+        """Plan the window with the follow-ahead planner and draw it (with --followahead)."""
+        w, plan_nodes = self.panel.windows, self.nodes.plan
+        if self.planner is None or plan_nodes is None or w is None or w.followahead is None:
+            return
+        self.plan = self.planner.plan(window)
+        self.nodes.show_plan(self.plan)
+        plan_nodes.group.visible = self.panel.layers[Layer.PLAN].value
+        w.followahead.content = plan_readout(self.plan, self.planner)
+
     def _hide_overlay(self) -> None:
         overlay, w = self.nodes.overlay, self.panel.windows
         self.window = None
+        self.plan = None
+        if self.nodes.plan is not None:
+            self.nodes.plan.group.visible = False
         if overlay is not None:
             for handle in (overlay.history, overlay.truth, *overlay.predictions):
                 handle.visible = False

@@ -15,6 +15,7 @@ from realim.benchmark.metrics import horizon_errors, path_errors, pose_errors
 from realim.benchmark.prediction import read_prediction
 from realim.benchmark.protocol import Protocol
 from realim.benchmark.score import MM, load_truth
+from realim.benchmark.windows import WindowIndex
 from realim.format.dataset import DatasetReader
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayInt, NDArrayStr
 
@@ -66,6 +67,7 @@ class Forecasts:
         history: (W, H, 18, 3) float32 observed history in `map`, metres.
         future: (W, F, 18, 3) float32 true future in `map`, metres.
         files: the prediction files, in the order given.
+        index: the windows' index (their sequences' tracks on the protocol grid).
     """
 
     protocol: Protocol
@@ -77,6 +79,7 @@ class Forecasts:
     history: NDArrayF32
     future: NDArrayF32
     files: tuple[ForecastFile, ...]
+    index: WindowIndex
 
     def windows_of(self, sequence_id: str) -> NDArrayInt:
         """Indices of a sequence's windows in time order (empty if the set does not hold it)."""
@@ -140,6 +143,7 @@ def load_forecasts(
         history=truth.history,
         future=truth.future,
         files=tuple(files),
+        index=index,
     )
 
 

@@ -14,10 +14,13 @@ Scene tree (every node under `/map`, which is shifted by `-origin` so the browse
     /map/forecast/history       selected window: observed history (green)
     /map/forecast/truth         selected window: true future (blue)
     /map/forecast/prediction_K  selected window: the K-th prediction file's forecast (red family)
+    /map/followahead/plan       selected window: the follow-ahead DP plan at its present, poses as arrows (gold)
+    /map/followahead/executed   selected window: the robot's poses as it drives the window's future (purple)
 """
 
 from dataclasses import dataclass
 from enum import StrEnum, unique
+from typing import Final
 
 import numpy as np
 import viser
@@ -26,6 +29,7 @@ from realim import palette
 from realim.format.camera import MountedCamera
 from realim.format.skeleton import ROOT
 from realim.typing import NDArrayF32
+from realim.viewer.followahead import WindowPlan
 from realim.viewer.forecasts import Forecasts
 from realim.viewer.scene import (
     bone_segments,
@@ -35,19 +39,24 @@ from realim.viewer.scene import (
     frustum_fov_aspect,
     ground_texture,
     polyline_segments,
+    pose_arrows,
     viewpoint,
     wxyz_position,
 )
 from realim.viewer.source import SequenceView
 
 __all__ = [
+    "EXECUTED_RGB",
     "FLOOR_OFFSET_M",
     "FRUSTUM_SCALE_M",
     "PATH_STEP_M",
+    "PLAN_RGB",
     "ROOT_NODE",
+    "WINDOW_LAYERS",
     "ColorMode",
     "ForecastNodes",
     "Layer",
+    "PlanNodes",
     "SequenceNodes",
     "skeleton_frames",
 ]
@@ -56,6 +65,8 @@ ROOT_NODE = "/map"
 PATH_STEP_M = 0.05  # trajectories keep a point every 5 cm of path
 FLOOR_OFFSET_M = 0.02  # the ground texture lies this far under z = 0, so floor points stay visible on top
 FRUSTUM_SCALE_M = 0.25
+PLAN_RGB: Final[palette.RGB] = (235, 175, 0)  # the follow-ahead plan's poses, gold
+EXECUTED_RGB: Final[palette.RGB] = (130, 50, 210)  # the poses the robot drove, purple
 
 
 @unique
@@ -78,6 +89,10 @@ class Layer(StrEnum):
     PERSON = "person skeleton"
     HISTORY = "forecast history"
     TRUTH = "forecast truth"
+    PLAN = "follow-ahead plan"
+
+
+WINDOW_LAYERS: Final = (Layer.HISTORY, Layer.TRUTH, Layer.PLAN)  # drawn only while a window is selected
 
 
 def skeleton_frames(n: int, rate_hz: float) -> tuple[int, ...]:
@@ -95,11 +110,20 @@ class ForecastNodes:
     predictions: tuple[viser.LineSegmentsHandle, ...]
 
 
+@dataclass(frozen=True)
+class PlanNodes:
+    """Handles of the follow-ahead overlay: its group (the layer) and its two sets of arrows."""
+
+    group: viser.FrameHandle
+    plan: viser.LineSegmentsHandle
+    executed: viser.LineSegmentsHandle
+
+
 class SequenceNodes:
     """The scene nodes of one sequence and the updates that move them."""
 
     def __init__(self, scene: viser.SceneApi, view: SequenceView, forecasts: Forecasts | None, *,
-                 point_size_m: float = 0.04) -> None:  # fmt: skip
+                 point_size_m: float = 0.04, followahead: bool = False) -> None:  # fmt: skip
         """Add every node of a sequence to a scene.
 
         Args:
@@ -107,6 +131,7 @@ class SequenceNodes:
             view: the sequence.
             forecasts: windows and prediction files to overlay, or None.
             point_size_m: initial point size of the cloud, metres.
+            followahead: add the follow-ahead plan's nodes (with forecasts only).
         """
         self.view = view
         self.forecasts = forecasts
@@ -158,6 +183,10 @@ class SequenceNodes:
         if self.overlay is not None:
             self.layers[Layer.HISTORY] = self.overlay.history
             self.layers[Layer.TRUTH] = self.overlay.truth
+        self.plan: PlanNodes | None = None
+        if followahead and self.overlay is not None:
+            self.plan = self._add_plan_nodes(scene)
+            self.layers[Layer.PLAN] = self.plan.group
         self.frame = 0
 
     @staticmethod
@@ -185,6 +214,24 @@ class SequenceNodes:
             predictions=tuple(add(f"prediction_{k}", seg, palette.prediction_rgb(k))
                               for k, seg in enumerate(predictions)),
         )  # fmt: skip
+
+    @staticmethod
+    def _add_plan_nodes(scene: viser.SceneApi) -> PlanNodes:
+        empty = np.zeros((0, 2, 3), dtype=np.float32)
+        group = scene.add_frame(f"{ROOT_NODE}/followahead", show_axes=False, visible=False)
+        plan, executed = (
+            scene.add_line_segments(f"{ROOT_NODE}/followahead/{name}", empty, rgb, thickness=3.0,
+                                    thickness_units="screen")
+            for name, rgb in (("plan", PLAN_RGB), ("executed", EXECUTED_RGB))
+        )  # fmt: skip
+        return PlanNodes(group=group, plan=plan, executed=executed)
+
+    def show_plan(self, plan: WindowPlan) -> None:
+        """Draw a window's follow-ahead plan and the poses the robot drove, as arrows."""
+        if self.plan is None:
+            return
+        self.plan.plan.points = pose_arrows(plan.plan)
+        self.plan.executed.points = pose_arrows(plan.executed, length_m=0.2)
 
     def window_segments(self, window: int) -> tuple[NDArrayF32, NDArrayF32, list[NDArrayF32]]:
         """Segments of one window's overlay: history, true future, and each file's forecast, (S, 2, 3) `map`."""

@@ -8,7 +8,7 @@ import viser
 
 from realim import palette
 from realim.viewer.forecasts import Forecasts, Metric
-from realim.viewer.nodes import ColorMode, Layer
+from realim.viewer.nodes import WINDOW_LAYERS, ColorMode, Layer
 from realim.viewer.source import SequenceView
 from realim.viewer.timeline import SPEEDS
 
@@ -57,6 +57,7 @@ class WindowPanel:
     follow_timeline: viser.GuiCheckboxHandle
     files: tuple[viser.GuiCheckboxHandle, ...]
     errors: viser.GuiMarkdownHandle
+    followahead: viser.GuiMarkdownHandle | None  # the follow-ahead plan's readout (with --followahead)
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ def info_markdown(view: SequenceView) -> str:
 
 
 def build_panel(gui: viser.GuiApi, sequence_ids: list[str], view: SequenceView, forecasts: Forecasts | None,
-                *, point_size_m: float) -> Panel:  # fmt: skip
+                *, point_size_m: float, followahead: bool = False) -> Panel:  # fmt: skip
     """Add the panel's elements for a first sequence.
 
     Args:
@@ -130,6 +131,7 @@ def build_panel(gui: viser.GuiApi, sequence_ids: list[str], view: SequenceView, 
         view: the sequence shown first.
         forecasts: loaded prediction files and windows, or None.
         point_size_m: initial cloud point size, metres.
+        followahead: add the follow-ahead plan's layer and readout (with forecasts only).
     """
     with gui.add_folder("Recording"):
         sequence = gui.add_dropdown("Sequence", sequence_ids, initial_value=view.id,
@@ -146,13 +148,15 @@ def build_panel(gui: viser.GuiApi, sequence_ids: list[str], view: SequenceView, 
         point_size = gui.add_slider("Point size (m)", min=0.005, max=0.2, step=0.005, initial_value=point_size_m)
         color_mode = gui.add_dropdown("Colour by", [c.value for c in ColorMode], initial_value=ColorMode.RGB.value)
     with gui.add_folder("Layers"):
-        shown = [layer for layer in Layer if forecasts is not None or layer not in (Layer.HISTORY, Layer.TRUTH)]
+        drawn = {Layer.HISTORY, Layer.TRUTH} if forecasts is not None else set()
+        drawn |= {Layer.PLAN} if followahead and forecasts is not None else set()
+        shown = [layer for layer in Layer if layer in drawn or layer not in WINDOW_LAYERS]
         layers = {layer: gui.add_checkbox(layer.value, initial_value=True) for layer in shown}
-    windows = None if forecasts is None else _window_panel(gui, forecasts)
+    windows = None if forecasts is None else _window_panel(gui, forecasts, followahead=followahead)
     return Panel(sequence, info, frame, time, play, step, speed, loop, point_size, color_mode, layers, windows)
 
 
-def _window_panel(gui: viser.GuiApi, forecasts: Forecasts) -> WindowPanel:
+def _window_panel(gui: viser.GuiApi, forecasts: Forecasts, *, followahead: bool) -> WindowPanel:
     with gui.add_folder("Forecasts"):
         legend = "history **green** · truth **blue** · " + " · ".join(
             f"{f.label} **{palette.prediction_name(k)}**" for k, f in enumerate(forecasts.files)
@@ -166,4 +170,5 @@ def _window_panel(gui: viser.GuiApi, forecasts: Forecasts) -> WindowPanel:
         )
         files = tuple(gui.add_checkbox(f.label, initial_value=True) for f in forecasts.files)
         errors = gui.add_markdown("")
-    return WindowPanel(sort, window, jump, follow, files, errors)
+        plan = gui.add_markdown("") if followahead else None
+    return WindowPanel(sort, window, jump, follow, files, errors, plan)

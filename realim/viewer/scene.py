@@ -26,6 +26,7 @@ __all__ = [
     "frustum_fov_aspect",
     "ground_texture",
     "polyline_segments",
+    "pose_arrows",
     "scene_origin",
     "viewpoint",
     "wxyz_position",
@@ -81,6 +82,30 @@ def polyline_segments(points: NDArrayFloat) -> NDArrayF32:
     """Consecutive points joined as segments, (N, 3) -> (N - 1, 2, 3) float32."""
     p = np.asarray(points, dtype=np.float32)
     return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def pose_arrows(poses: NDArrayFloat, *, length_m: float = 0.3, z_m: float = 0.05) -> NDArrayF32:
+    """Planar poses drawn as arrows, as the paper's follow-ahead figure draws the robot: a shaft along the heading
+    from the position and two barbs at its tip.
+
+    Args:
+        poses: (N, 3) (x, y, yaw) in `map`, metres and radians.
+        length_m: shaft length.
+        z_m: height above the floor.
+
+    Returns:
+        (3N, 2, 3) float32 segments, `map`: pose k's shaft, left barb, right barb at rows 3k, 3k + 1, 3k + 2.
+    """
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    base = np.column_stack([p[:, 0], p[:, 1], np.full(len(p), z_m)])
+
+    def ahead(yaw: NDArrayF64, dist: float, origin: NDArrayF64) -> NDArrayF64:
+        return origin + dist * np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)])
+
+    tip = ahead(p[:, 2], length_m, base)
+    barbs = [ahead(p[:, 2] + math.pi + side * math.radians(30.0), 0.35 * length_m, tip) for side in (1.0, -1.0)]
+    segments = np.stack([np.stack([base, tip], 1), np.stack([tip, barbs[0]], 1), np.stack([tip, barbs[1]], 1)], 1)
+    return segments.reshape(-1, 2, 3).astype(np.float32)
 
 
 def decimate_path(points: NDArrayFloat, step_m: float) -> NDArrayF32:
