@@ -245,8 +245,9 @@ def test_robustness_one_line_errors_and_nothing_left(tmp_path: Path, tmp_path_fa
     newer = tmp_path / "newer.db"
     shutil.copy(db, newer)
     with sqlite3.connect(newer) as con:
-        con.execute("UPDATE Admin SET version = '0.23.8'")
-    fails(r"newer.db: rtabmap database schema 0.23.8 is newer than realim reads", database=newer)
+        con.executescript("UPDATE Admin SET version = '0.24.0'; ALTER TABLE Node DROP COLUMN pose;")
+    # a newer schema is read if it has what the converter needs (tests/raw/test_rtabmap_schemas.py), else refused
+    fails(r"newer.db: table Node lacks column\(s\) pose, which realim needs", database=newer)
     cut = tmp_path / "cut.bag"
     cut.write_bytes(bags[0].read_bytes()[: bags[0].stat().st_size // 2])
     fails(r"cut.bag: cannot be read .* truncated or damaged; pass --tolerant", inputs=[cut])
