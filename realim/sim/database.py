@@ -8,6 +8,7 @@ write the 0.20 columns, 0.22.1 adds Data.depth_confidence (NULL: a RealSense giv
 Admin.dictionary_index; from 0.21 depth is RVL unless PNG is asked for (`Mem/DepthCompressionFormat`).
 """
 
+from dataclasses import replace
 from enum import StrEnum, unique
 from pathlib import Path
 from typing import Final
@@ -17,6 +18,7 @@ import numpy as np
 from realim.format.maps import OccupancyGrid
 from realim.geometry import invert
 from realim.raw.rig import RigProfile
+from realim.raw.rtabmap.codecs import decode_calibration, encode_calibration
 from realim.raw.rtabmap.grid import grid_from_cells, local_grid_in_map, map_from_local_grids
 from realim.raw.rtabmap.writer import LinkType, NodeRecord, RtabmapWriter
 from realim.sim.slam import PROCESSING_DELAY_S, SlamRun, loop_closures
@@ -80,6 +82,7 @@ class DatabaseRecorder:
 
     def __init__(self, path: Path, version: str, cell_m: float, rng: np.random.Generator) -> None:
         self.writer = RtabmapWriter(path, version)
+        self.version = version_tuple(version)
         self.cell_m = cell_m
         self.rng = rng
         self.cells_map: list[tuple[NDArrayF64, NDArrayF64]] = []  # each node's (ground, obstacle) xy in `map`
@@ -99,6 +102,9 @@ class DatabaseRecorder:
         """
         ground, obstacles = cells_base
         self.cells_map.append(local_grid_in_map(T_map_base, ground, obstacles))
+        # rtabmap serialises camera models with its own version (CameraModel::serialize): this release's
+        models = [replace(m, version=self.version) for m in decode_calibration(node.calibration)]
+        node = replace(node, calibration=b"".join(encode_calibration(m) for m in models))
         self.writer.add_node(node, processed_s=node.stamp_s + PROCESSING_DELAY_S)
         self.writer.add_statistics(
             node.id,

@@ -59,6 +59,7 @@ def test_each_release_reads_back_against_the_truth(recordings: dict[RtabmapRelea
         frames = list(db.keyframes(nodes.ids))
         assert len(frames) == nodes.ids.size and all(f.depth_confidence is None for f in frames)  # a RealSense
         assert frames[0].depth_m.max() > 0.5 and db.warnings == []
+        assert frames[0].calibration[0].version == db.version  # the camera model serialised by that release
 
 
 def test_a_0_23_recording_converts_as_the_0_21_one_does(recordings: dict[RtabmapRelease, Path], tmp_path: Path) -> None:
