@@ -3,16 +3,17 @@
 - Raw `sensor_msgs/Image` (16UC1 mm, 32FC1 m) is viewed in place, honouring step and endianness.
 - compressedDepth `sensor_msgs/CompressedImage` is a 12-byte header and a PNG (16UC1 depth, or quantised
   inverse depth for 32FC1); a plain PNG CompressedImage also occurs. For a 16-bit PNG whose rows use only the
-  None and Up filters, the zlib stream is inflated just up to the last row needed and only the needed columns
-  are un-filtered (a column sum); any other PNG is decoded whole by OpenCV.
+  None and Up filters, the zlib stream is inflated (by ISA-L, about 3x faster than zlib on these PNGs) just up
+  to the last row needed and only the needed columns are un-filtered (a column sum); any other PNG is decoded
+  whole by OpenCV.
 """
 
 import struct
-import zlib
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import cv2
 import numpy as np
+from isal import isal_zlib
 
 from realim.converters.lift import window_pixels
 from realim.errors import ConvertError
@@ -23,6 +24,8 @@ __all__ = ["IMAGE", "decode_depth_message", "png16_pixels", "sample_depth"]
 
 IMAGE: Final = "sensor_msgs/msg/Image"
 _FILTER_NONE, _FILTER_UP = 0, 2
+# python-isal's stub types `error` as an instance; it is the exception class (igzip_lib.IsalError)
+_INFLATE_ERROR: Final = cast(type[Exception], isal_zlib.error)
 
 
 def png16_pixels(png: bytes | memoryview, rows: NDArrayInt, cols: NDArrayInt) -> np.ndarray | None:
@@ -56,8 +59,8 @@ def png16_pixels(png: bytes | memoryview, rows: NDArrayInt, cols: NDArrayInt) ->
     last = int(rows.max()) + 1
     try:  # raw deflate after the 2-byte zlib header: the Adler-32 of a stream read only in part is never checked
         stream = idat[0] if len(idat) == 1 else memoryview(b"".join(idat))
-        raw = zlib.decompressobj(-zlib.MAX_WBITS).decompress(stream[2:], last * stride)
-    except zlib.error:
+        raw = isal_zlib.decompressobj(-isal_zlib.MAX_WBITS).decompress(stream[2:], last * stride)
+    except _INFLATE_ERROR:
         return None
     if len(raw) < last * stride:
         return None

@@ -3,7 +3,7 @@
 docs/sim/README.md maps the modules: the world (floorplan, building, planner, walker, actor, gait, bvh), the robot
 (robot, odometry, imu, sensors, keypoints), the canonical dataset (synth; secret: a hidden test set from a
 secret seed) and the raw recording's stages
-(schedule, slam, events, frames, prefetch, messages, realsense, rosout, database, manifest, recording).
+(schedule, slam, events, frames, depthpng, prefetch, messages, realsense, rosout, database, manifest, recording).
 """
 
 __all__ = [
@@ -11,6 +11,7 @@ __all__ = [
     "building",
     "bvh",
     "database",
+    "depthpng",
     "events",
     "floorplan",
     "frames",

@@ -29,6 +29,7 @@ from realim.raw.rtabmap.writer import NodeRecord
 from realim.sim.actor import ActorBody
 from realim.sim.building import Building
 from realim.sim.database import rtabmap_version, version_tuple
+from realim.sim.depthpng import encode_depth_png
 from realim.sim.keypoints import Detection, KeypointModel, detect_person
 from realim.sim.rosout import COMPRESSED_DEPTH_HEADER
 from realim.sim.schedule import CameraId, Schedule, keypoint_stride
@@ -47,7 +48,7 @@ class FrameOptions:
 
     Attributes:
         raw_images: payloads are arrays (sensor_msgs/Image) instead of JPEG / compressedDepth bytes.
-        png_level: zlib level of compressedDepth PNGs.
+        png_level: deflate level of compressedDepth PNGs (ISA-L: 0-3, higher levels take 3).
         rvl: keyframe depth in the database as RVL instead of 16-bit PNG.
         render_block: cast the building on blocks of this many pixels (the person and keyframes per pixel).
         keypoints: the detector's noise and misses.
@@ -159,7 +160,7 @@ class FrameMaker:
         depth: bytes | np.ndarray = (
             frame.depth_mm
             if opt.raw_images
-            else COMPRESSED_DEPTH_HEADER + encode_png16(frame.depth_mm, level=opt.png_level, fast=True)
+            else COMPRESSED_DEPTH_HEADER + encode_depth_png(frame.depth_mm, level=opt.png_level)
         )
         detection = None
         if cam is CameraId.REAR and k % keypoint_stride(self.rig) == 0:

@@ -196,6 +196,30 @@ def _capsule_hits(x: NDArrayF32, y: NDArrayF32, a: NDArrayF64, b: NDArrayF64, r:
     return out
 
 
+def _capsule_shading(x: NDArrayF32, y: NDArrayF32, t: NDArrayF32, a: NDArrayF64, b: NDArrayF64, r: float) -> NDArrayF64:
+    """|cos| of the angle between the view ray and a capsule's surface normal where rays hit it.
+
+    Args:
+        x, y: (N,) ray directions (x, y, 1) in the optical frame (the camera at the origin).
+        t: (N,) the rays' hits on the capsule's surface (z-depth), metres.
+        a, b: (3,) the capsule's axis ends, metres.
+        r: its radius, metres.
+
+    Returns:
+        (N,) |cos|, 0-1.
+
+    Each dot product is written out over (N,) columns, in the order numpy sums the rows of an (N, 3) array
+    (((0 + 1) + 2)), so the shading is bit-identical to the row form at a third of its cost.
+    """
+    px, py, pz = (x * t).astype(np.float64), (y * t).astype(np.float64), t.astype(np.float64)
+    ax = b - a
+    along = ((px - a[0]) * ax[0] + (py - a[1]) * ax[1]) + (pz - a[2]) * ax[2]
+    s = np.clip(along / max(float(ax @ ax), 1e-12), 0.0, 1.0)
+    nx, ny, nz = px - (a[0] + s * ax[0]), py - (a[1] + s * ax[1]), pz - (a[2] + s * ax[2])  # length r: the normal
+    dot = (nx * px + ny * py) + nz * pz
+    return np.asarray(np.abs(dot) / (r * np.sqrt((px * px + py * py) + pz * pz)))
+
+
 @dataclass(frozen=True)
 class CameraRays:
     """Per-pixel ray directions of a camera in its optical frame (z = 1), at full resolution and on blocks.
@@ -205,6 +229,9 @@ class CameraRays:
         full: (H, W, 3) float32 direction of each pixel centre.
         block: block edge of the coarse static render (1 = every pixel).
         coarse: (H / block, W / block, 3) float32 directions through block centres.
+
+    Both arrays are views of (3, h, w) planes: `full[..., 0]` (x) and `full[..., 1]` (y) are contiguous, so
+    the per-pixel arithmetic of the renderer runs on contiguous rows.
     """
 
     camera: PinholeCamera
@@ -223,13 +250,18 @@ def camera_rays(camera: PinholeCamera, block: int = 1) -> CameraRays:
         msg = f"render block {block} must divide the {camera.width}x{camera.height} image; use 1 or a divisor"
         raise SimError(msg)
     v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
-    full = camera.unproject(np.stack([u, v], axis=-1)).astype(np.float32)
+    full = _planar(camera.unproject(np.stack([u, v], axis=-1)))
     if block == 1:
         return CameraRays(camera=camera, full=full, block=1, coarse=full)
     centre = (block - 1) / 2.0
     vb, ub = np.mgrid[0 : camera.height // block, 0 : camera.width // block].astype(np.float64) * block + centre
-    coarse = camera.unproject(np.stack([ub, vb], axis=-1)).astype(np.float32)
+    coarse = _planar(camera.unproject(np.stack([ub, vb], axis=-1)))
     return CameraRays(camera=camera, full=full, block=block, coarse=coarse)
+
+
+def _planar(dirs: NDArrayFloat) -> NDArrayF32:
+    """(h, w, 3) directions as float32, stored plane by plane (see `CameraRays`)."""
+    return np.moveaxis(np.ascontiguousarray(np.moveaxis(dirs, -1, 0), dtype=np.float32), 0, -1)
 
 
 @dataclass(frozen=True)
@@ -279,39 +311,51 @@ class SceneRenderer:
         """(h, w) z-depth (inf for nothing) and (h, w, 3) colour of the building along rays."""
         R, origin = T_map_optical[:3, :3].astype(np.float32), T_map_optical[:3, 3].astype(np.float32)
         h, w = dirs.shape[:2]
-        rays = np.empty((h * w, 6), dtype=np.float32)
-        rays[:, :3] = origin
-        # einsum, not matmul: multi-threaded BLAS contends with open3d's worker threads (50x slower on 2 cores)
-        np.einsum("ij,kj->ik", dirs.reshape(-1, 3), R, out=rays[:, 3:])
-        hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
+        rays = np.empty((h, w, 6), dtype=np.float32)
+        rays[..., :3] = origin
+        # R @ d written out on the direction planes: no BLAS (its threads contend with open3d's, 50x slower on 2
+        # cores) and 4x faster than einsum, with the same sums in the same order.
+        x, y, z = dirs[..., 0], dirs[..., 1], dirs[..., 2]
+        for k in range(3):
+            rays[..., 3 + k] = (x * R[k, 0] + y * R[k, 1]) + z * R[k, 2]
+        hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
         t = hit["t_hit"].numpy()
         face = hit["primitive_ids"].numpy().astype(np.int64)
         face[~np.isfinite(t)] = len(self.face_rgb) - 1  # the black entry: nothing hit
         return t.reshape(h, w), self.face_rgb[face].reshape(h, w, 3)
 
     def _body(self, rays: CameraRays, capsules_cam: Capsules, depth: NDArrayF32, rgb: NDArrayU8) -> None:
-        """Draw the person into full-resolution depth and colour, in place, where it is nearer."""
+        """Draw the person into full-resolution depth and colour, in place, where it is nearer.
+
+        Depth first, colour after: each capsule is depth-tested on its image box (the first nearest capsule
+        wins a pixel), then each pixel the person won is shaded once, by its capsule. The same pixels as
+        shading every capsule where it is nearer, in capsule order, without shading the pixels later capsules
+        overdraw (the body overlaps itself at every joint).
+        """
+        owner = np.full(depth.shape, -1, dtype=np.int8)  # the capsule seen at each pixel; -1 the scene
+        boxes = []
         for c in range(capsules_cam.radius_m.size):
             a, b, r = capsules_cam.a[c], capsules_cam.b[c], float(capsules_cam.radius_m[c])
             box = _capsule_box(rays.camera, a, b, r)
             if box is None:
                 continue
             r0, r1, c0, c1 = box
-            x, y = rays.full[r0:r1, c0:c1, 0], rays.full[r0:r1, c0:c1, 1]
-            t = _capsule_hits(x, y, a, b, r)
+            t = _capsule_hits(rays.full[r0:r1, c0:c1, 0], rays.full[r0:r1, c0:c1, 1], a, b, r)
             region = depth[r0:r1, c0:c1]  # views: assignments below draw into the frame
             nearer = t < region
-            if not nearer.any():
+            region[nearer] = t[nearer]
+            owner[r0:r1, c0:c1][nearer] = c
+            boxes.append((c, box))
+        for c, (r0, r1, c0, c1) in boxes:
+            mine = owner[r0:r1, c0:c1] == c
+            if not mine.any():
                 continue
-            tn = t[nearer]
-            region[nearer] = tn
-            p = np.stack([x[nearer] * tn, y[nearer] * tn, tn], axis=1).astype(np.float64)
-            axis = b - a
-            s = np.clip(((p - a) * axis).sum(axis=1) / max(float(axis @ axis), 1e-12), 0.0, 1.0)
-            normal = p - (a + s[:, None] * axis)  # length r on the surface
-            cos = np.abs((normal * p).sum(axis=1)) / (r * np.sqrt((p * p).sum(axis=1)))
-            shade = self.part_rgb[capsules_cam.part[c]] * (0.45 + 0.55 * cos)[:, None]
-            rgb[r0:r1, c0:c1][nearer] = np.clip(shade, 0, 255)
+            a, b, r = capsules_cam.a[c], capsules_cam.b[c], float(capsules_cam.radius_m[c])
+            tn = depth[r0:r1, c0:c1][mine]
+            x, y = rays.full[r0:r1, c0:c1, 0][mine], rays.full[r0:r1, c0:c1, 1][mine]
+            cos = _capsule_shading(x, y, tn, a, b, r)
+            shade = np.clip(self.part_rgb[capsules_cam.part[c]] * (0.45 + 0.55 * cos)[:, None], 0, 255)
+            rgb[r0:r1, c0:c1][mine] = shade.astype(np.uint8)  # cast first: a masked store of uint8 is 2x faster
 
     def render(
         self,
