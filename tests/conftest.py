@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 from raw_recordings import recording
 from shared_data import require_shared
+from v11_data import shared_copy, without_parts
 
 from realim.sim.synth import SynthConfig, synth_canonical
 
@@ -41,6 +42,18 @@ def sim_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-building, 4-sequence, 30 s-per-sequence simulated dataset (read-only: copy before breaking it)."""
     out = tmp_path_factory.mktemp("sim") / "sim-im"
     return synth_canonical(out, SMALL, progress=False)
+
+
+@pytest.fixture(scope="session")
+def bare_dataset(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`sim_dataset` without robot tracks and clouds (format v1.1: a path-only, floor-plan-only import)."""
+    return without_parts(sim_dataset, tmp_path_factory.mktemp("bare") / "bare", robot=False, cloud=False)
+
+
+@pytest.fixture(scope="session")
+def shared_dataset(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`sim_dataset` after `realim dataset share-environments` (format v1.1; read-only: copy before breaking it)."""
+    return shared_copy(sim_dataset, tmp_path_factory.mktemp("shared") / "sim-im")
 
 
 # Raw recordings for the raw-format and converter tests (made once per session by tests/raw_recordings.py)

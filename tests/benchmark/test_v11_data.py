@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from v11_data import shared_copy, without_parts
 
 from realim.benchmark.inputs import WindowDataset
 from realim.benchmark.protocol import Protocol, load_protocol, protocol_from_json
@@ -32,16 +31,6 @@ def grid_protocol() -> Protocol:
     return protocol_from_json(doc)
 
 
-@pytest.fixture(scope="module")
-def bare(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return without_parts(sim_dataset, tmp_path_factory.mktemp("bare") / "bare", robot=False, cloud=False)
-
-
-@pytest.fixture(scope="module")
-def shared(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return shared_copy(sim_dataset, tmp_path_factory.mktemp("shared") / "sim-im")
-
-
 def counting(monkeypatch: pytest.MonkeyPatch, module: Any, name: str, counts: Counter[str]) -> None:
     """Count the calls of module.name (the real function still runs)."""
     real: Callable[..., Any] = getattr(module, name)
@@ -53,28 +42,30 @@ def counting(monkeypatch: pytest.MonkeyPatch, module: Any, name: str, counts: Co
     monkeypatch.setattr(module, name, wrapper)
 
 
-def test_a_cloud_protocol_on_a_cloudless_sequence_is_one_clear_error(bare: Path) -> None:
+def test_a_cloud_protocol_on_a_cloudless_sequence_is_one_clear_error(bare_dataset: Path) -> None:
     with pytest.raises(ProtocolError) as err:
-        WindowDataset(open_dataset(bare), "default", "test", V1)
+        WindowDataset(open_dataset(bare_dataset), "default", "test", V1)
     line = str(err.value)
     assert "\n" not in line and "has no point cloud (a map only)" in line
     assert "protocol 'realim-v1' builds local maps from one (local_map.source 'cloud')" in line
     assert "use a protocol whose local_map.source is 'grid'" in line
 
 
-def test_grid_local_maps_of_sequences_without_robot_or_cloud_are_the_full_ones(sim_dataset: Path, bare: Path) -> None:
+def test_grid_local_maps_of_sequences_without_robot_or_cloud_are_the_full_ones(
+    sim_dataset: Path, bare_dataset: Path
+) -> None:
     proto = grid_protocol()
     full = WindowDataset(open_dataset(sim_dataset), "default", "test", proto)
-    stripped = WindowDataset(open_dataset(bare), "default", "test", proto)
+    stripped = WindowDataset(open_dataset(bare_dataset), "default", "test", proto)
     assert len(stripped) == len(full) > 50
     np.testing.assert_array_equal(stripped.local_map, full.local_map)
     np.testing.assert_array_equal(stripped.history_map, full.history_map)
     assert (full.local_map == 1).any() and (full.local_map == 0).any()
 
 
-def test_sequences_without_a_robot_score_like_their_v1_originals(sim_dataset: Path, bare: Path) -> None:
+def test_sequences_without_a_robot_score_like_their_v1_originals(sim_dataset: Path, bare_dataset: Path) -> None:
     scores = []
-    for path in (sim_dataset, bare):
+    for path in (sim_dataset, bare_dataset):
         ds = open_dataset(path)
         pred = predict_baseline("cv", ds, "default", "test", V1)
         pred = replace(pred, joints=pred.joints + np.array([3.0, 3.0, 0.0], dtype=np.float32))  # 4 m off: through walls
@@ -85,16 +76,16 @@ def test_sequences_without_a_robot_score_like_their_v1_originals(sim_dataset: Pa
 
 
 def test_a_shared_environment_is_read_once_for_all_its_sequences(
-    sim_dataset: Path, shared: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    sim_dataset: Path, shared_dataset: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
     split = tmp_path / "all.json"  # every sequence in one set: two per building
-    split.write_text(json.dumps(Split("all", {"all": tuple(open_dataset(shared).sequence_ids)}).to_json()))
+    split.write_text(json.dumps(Split("all", {"all": tuple(open_dataset(shared_dataset).sequence_ids)}).to_json()))
     reads: Counter[str] = Counter()
     for module in (env_module, seq_module):
         counting(monkeypatch, module, "read_cloud", reads)
         counting(monkeypatch, module, "read_map", reads)
     ENVIRONMENTS.clear()
-    ds = open_dataset(shared)
+    ds = open_dataset(shared_dataset)
     train = WindowDataset(ds, str(split), "all", V1)
     truth = load_truth(ds, str(split), "all", V1)
     buildings = {ds.sequence(s).meta.building for s in truth.index.sequence_ids}

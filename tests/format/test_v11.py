@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from v11_data import shared_copy, without_parts
+from v11_data import without_parts
 
 from realim.cli import cli
 from realim.errors import FormatError
@@ -20,31 +20,24 @@ from realim.format.validate import validate_dataset, validate_path, validate_seq
 from realim.io import sha256_file
 
 
-@pytest.fixture(scope="module")
-def bare(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The Sim-IM dataset with neither robot tracks nor clouds (a path-only, floor-plan-only import)."""
-    return without_parts(sim_dataset, tmp_path_factory.mktemp("bare") / "bare", robot=False, cloud=False)
-
-
-@pytest.fixture(scope="module")
-def shared(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The Sim-IM dataset after `share_environments`."""
-    return shared_copy(sim_dataset, tmp_path_factory.mktemp("shared") / "sim-im")
-
-
-def test_a_sequence_without_robot_and_cloud_is_valid_v1_1(sim_dataset: Path, bare: Path, tmp_path: Path) -> None:
-    assert validate_dataset(bare) == []
-    reader = SequenceReader(bare / "ha_f1_seq1")
+def test_a_sequence_without_robot_and_cloud_is_valid_v1_1(
+    sim_dataset: Path, bare_dataset: Path, tmp_path: Path
+) -> None:
+    assert validate_dataset(bare_dataset) == []
+    reader = SequenceReader(bare_dataset / "ha_f1_seq1")
     m = reader.manifest
     assert m["format_version"] == 1.1 and m["absent"] == ["robot", "cloud"] and m["rates_hz"]["robot"] == 0.0
     assert set(m["files"]) == {"human.npz", "map.yaml", "map.pgm"}
-    assert not (bare / "ha_f1_seq1" / "robot.npz").exists() and not (bare / "ha_f1_seq1" / "cloud.ply").exists()
+    assert (
+        not (bare_dataset / "ha_f1_seq1" / "robot.npz").exists()
+        and not (bare_dataset / "ha_f1_seq1" / "cloud.ply").exists()
+    )
     assert not reader.has_robot and not reader.has_cloud
     with pytest.raises(FormatError, match="has no robot track"):
         _ = reader.robot
     with pytest.raises(FormatError, match="has no point cloud, a map only"):
         _ = reader.cloud
-    back, original = read_sequence(bare / "ha_f1_seq1"), read_sequence(sim_dataset / "ha_f1_seq1")
+    back, original = read_sequence(bare_dataset / "ha_f1_seq1"), read_sequence(sim_dataset / "ha_f1_seq1")
     assert back.robot is None and back.cloud is None and back.absent
     np.testing.assert_array_equal(back.human.joints_map, original.human.joints_map)
     np.testing.assert_array_equal(back.grid.data, original.grid.data)
@@ -77,32 +70,32 @@ def edit(folder: Path, change: object) -> None:
         ("unknown part", lambda m: m.update(absent=["human"]), "absent[0]: 'human' is not one of"),
     ],
 )  # fmt: skip
-def test_what_a_manifest_says_it_holds_is_checked(bare: Path, tmp_path: Path, name: str, change: object,
+def test_what_a_manifest_says_it_holds_is_checked(bare_dataset: Path, tmp_path: Path, name: str, change: object,
                                                   expected: str) -> None:  # fmt: skip
-    folder = shutil.copytree(bare / "ha_f1_seq1", tmp_path / "s")
+    folder = shutil.copytree(bare_dataset / "ha_f1_seq1", tmp_path / "s")
     edit(folder, change)
     lines = [str(p) for p in validate_sequence(folder)]
     assert any(expected in line for line in lines), f"{name}: {expected!r} not in {lines}"
 
 
-def test_share_environments_stores_each_building_once(sim_dataset: Path, shared: Path) -> None:
-    assert validate_dataset(shared) == []
-    ds, original = open_dataset(shared), open_dataset(sim_dataset)
+def test_share_environments_stores_each_building_once(sim_dataset: Path, shared_dataset: Path) -> None:
+    assert validate_dataset(shared_dataset) == []
+    ds, original = open_dataset(shared_dataset), open_dataset(sim_dataset)
     assert ds.manifest["format_version"] == 1.1 and ds.environment_ids == ["ha", "hb"]
     for seq_id in ds.sequence_ids:
-        folder = shared / seq_id
+        folder = shared_dataset / seq_id
         assert not any((folder / n).exists() for n in ("map.yaml", "map.pgm", "cloud.ply"))
         reader, before = ds.sequence(seq_id), original.sequence(seq_id)
         assert reader.environment_id == before.meta.building
         np.testing.assert_array_equal(reader.cloud.points_map, before.cloud.points_map)
         np.testing.assert_array_equal(reader.grid.data, before.grid.data)
         for name in ("cloud.ply", "map.pgm"):  # the stored copy is byte for byte the sequence's former one
-            assert sha256_file(shared / "environments" / reader.meta.building / name) == sha256_file(
+            assert sha256_file(shared_dataset / "environments" / reader.meta.building / name) == sha256_file(
                 sim_dataset / seq_id / name
             )
     # sequences of a building share one reader, hence one read of each file
     assert ds.sequence("ha_f1_seq1").shared_environment is ds.sequence("ha_f1_seq2").shared_environment
-    assert validate_path(shared / "environments" / "ha") == []
+    assert validate_path(shared_dataset / "environments" / "ha") == []
 
 
 def test_share_environments_refuses_an_invalid_dataset_and_changes_nothing(sim_dataset: Path, tmp_path: Path) -> None:
@@ -127,8 +120,8 @@ def test_share_environments_command(sim_dataset: Path, tmp_path: Path) -> None:
     assert exists.exit_code == 2 and "exists already" in exists.output
 
 
-def test_a_changed_environment_is_caught(shared: Path, tmp_path: Path) -> None:
-    copy = shutil.copytree(shared, tmp_path / "d")
+def test_a_changed_environment_is_caught(shared_dataset: Path, tmp_path: Path) -> None:
+    copy = shutil.copytree(shared_dataset, tmp_path / "d")
     manifest_path = copy / "environments" / "ha" / "environment.json"
     manifest = json.loads(manifest_path.read_text())
     manifest["source"]["note"] = "edited"
@@ -140,14 +133,14 @@ def test_a_changed_environment_is_caught(shared: Path, tmp_path: Path) -> None:
         _ = open_dataset(copy).sequence("ha_f1_seq1").grid
 
 
-def test_the_writer_shares_and_checks_environments(sim_dataset: Path, bare: Path, tmp_path: Path) -> None:
+def test_the_writer_shares_and_checks_environments(sim_dataset: Path, bare_dataset: Path, tmp_path: Path) -> None:
     out = without_parts(sim_dataset, tmp_path / "w", robot=False, cloud=True, share=True)
     assert validate_dataset(out) == [] and open_dataset(out).environment_ids == ["ha", "hb"]
-    seq = read_sequence(bare / "ha_f1_seq1")
+    seq = read_sequence(bare_dataset / "ha_f1_seq1")
     with dataset_writer(tmp_path / "x", "x") as builder:
         builder.add_environment(Environment("hall", "ha", seq.grid, None))
         builder.add(SequenceData(seq.meta, seq.human, None, seq.grid, None, environment="hall"))
-        other = read_sequence(bare / "hb_f2_seq1")
+        other = read_sequence(bare_dataset / "hb_f2_seq1")
         with pytest.raises(ValueError, match="refers to environment 'hall' of building 'ha', but its map"):
             builder.add(SequenceData(other.meta, other.human, None, other.grid, None, environment="hall"))
         with pytest.raises(ValueError, match="which dataset 'x' does not hold"):

@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from v11_data import shared_copy, without_parts
 
 from realim.format import environment as env_module
 from realim.format.cloud import read_cloud
@@ -18,11 +17,6 @@ from realim.viewer.panel import info_markdown
 from realim.viewer.probe import Probe, nodes_added
 from realim.viewer.scene import bone_segments
 from realim.viewer.source import load_view
-
-
-@pytest.fixture(scope="module")
-def bare(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return without_parts(sim_dataset, tmp_path_factory.mktemp("bare") / "bare", robot=False, cloud=False)
 
 
 @pytest.fixture
@@ -39,15 +33,15 @@ def app_of(free_port: Callable[[], int]) -> Iterator[Callable[[Path], ViewerApp]
 
 
 def test_a_sequence_without_robot_or_cloud_shows_its_person_and_map(
-    bare: Path, app_of: Callable[[Path], ViewerApp]
+    bare_dataset: Path, app_of: Callable[[Path], ViewerApp]
 ) -> None:
-    view = load_view(bare / "ha_f1_seq1")
-    human = SequenceReader(bare / "ha_f1_seq1").human
+    view = load_view(bare_dataset / "ha_f1_seq1")
+    human = SequenceReader(bare_dataset / "ha_f1_seq1").human
     assert not view.has_robot and view.robot_xyz_map.shape == (0, 3) and view.cloud.points_map.shape == (0, 3)
     np.testing.assert_allclose(view.T_map_base[:, :2, 3], human.root_map[:, :2])
     np.testing.assert_allclose(view.origin[:2], np.round(human.root_map[:, :2].mean(axis=0), 2), atol=1e-9)
     assert "0 points" in info_markdown(view)
-    app = app_of(bare)
+    app = app_of(bare_dataset)
     with Probe.open(app.url) as probe:
         probe.receive()
         nodes = nodes_added(probe.messages)
@@ -58,10 +52,11 @@ def test_a_sequence_without_robot_or_cloud_shows_its_person_and_map(
 
 
 def test_switching_between_sequences_of_a_building_reads_its_cloud_once(
-    sim_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    sim_dataset: Path, shared_dataset: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    shared = shared_copy(sim_dataset, tmp_path / "sim-im")
+    shared = shared_dataset
     reads: Counter[str] = Counter()
+
     def counted(path: Path) -> Any:
         reads[str(path)] += 1
         return read_cloud(path)
