@@ -26,6 +26,10 @@ CLOUD_FILE: Final = "cloud.ply"
 MAP_FILE: Final = "map.yaml"  # map_server YAML; map.pgm beside it
 REPORT_FILE: Final = "report.json"
 _POSITIVE: Final = click.FloatRange(0.0, min_open=True)
+_ODOMETRY_WARNING: Final = (
+    "no Admin.opt_poses (rtabmap did not shut down cleanly): keyframes are placed at their odometry poses "
+    "(Node.pose), which drift"
+)
 
 
 @unique
@@ -78,6 +82,7 @@ def _report(database: Path, products: "DatabaseProducts") -> MapReport:
     from realim.raw.rtabmap.reader import RtabmapDatabase
     from realim.raw.rtabmap.schema import SchemaGeneration
 
+    odometry = () if products.optimised else (_ODOMETRY_WARNING,)
     with RtabmapDatabase(database) as db:  # its header only: the products hold what was read
         version, schema, depth, nodes = (
             db.version_text,
@@ -97,7 +102,7 @@ def _report(database: Path, products: "DatabaseProducts") -> MapReport:
         map_from=products.map_from.value,
         map_cells=products.grid.shape,
         map_resolution_m=float(products.grid.resolution_m),
-        warnings=(*products.pose_warnings, *products.db_warnings, *products.warnings),
+        warnings=(*products.pose_warnings, *odometry, *products.db_warnings, *products.warnings),
     )
 
 

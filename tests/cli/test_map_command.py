@@ -70,7 +70,11 @@ def test_map_after_an_unclean_shutdown_uses_local_grids_at_odometry_poses(
     report = json.loads((tmp_path / "env" / "report.json").read_text())
     assert (report["rtabmap_version"], report["depth_format"]) == ("0.21.13", "rvl")
     assert report["poses"] == "odometry" and report["map_from"] == "local_grids"
-    assert report["warnings"] == ["no Admin.opt_map: the occupancy map is assembled from the keyframes' local grids"]
+    assert report["warnings"] == [
+        "no Admin.opt_poses (rtabmap did not shut down cleanly): keyframes are placed at their odometry poses "
+        "(Node.pose), which drift",
+        "no Admin.opt_map: the occupancy map is assembled from the keyframes' local grids",
+    ]
     assert "(odometry poses), map from local_grids" in stdout and "warning: no Admin.opt_map" in stderr
     cloud = read_cloud(tmp_path / "env" / "cloud.ply")
     # odometry drifts: measured 0.085 m and 0.81 (opt poses give 0.009 m and 0.99 above)
