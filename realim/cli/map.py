@@ -18,7 +18,7 @@ from realim.cli.options import existing_path, new_path
 
 if TYPE_CHECKING:
     from realim.converters.database import DatabaseProducts
-    from realim.converters.environment import CloudParams
+    from realim.converters.environment import CloudParams, OccupancyMapSource
 
 __all__ = ["CLOUD_FILE", "COMMANDS", "MAP_FILE", "REPORT_FILE", "MapReport", "PoseSource", "write_environment"]
 
@@ -67,14 +67,15 @@ class MapReport:
     poses: PoseSource
     keyframes: int
     cloud_points: int
-    map_from: str
+    map_from: "OccupancyMapSource"
     map_cells: tuple[int, int]
     map_resolution_m: float
     warnings: tuple[str, ...]
 
     def to_json(self) -> dict[str, Any]:
         """The JSON document."""
-        return {**dataclasses.asdict(self), "poses": self.poses.value, "map_cells": list(self.map_cells)}
+        doc = dataclasses.asdict(self)
+        return {**doc, "poses": self.poses.value, "map_from": self.map_from.value, "map_cells": list(self.map_cells)}
 
 
 def _report(database: Path, products: "DatabaseProducts") -> MapReport:
@@ -99,7 +100,7 @@ def _report(database: Path, products: "DatabaseProducts") -> MapReport:
         poses=PoseSource.OPTIMISED if products.optimised else PoseSource.ODOMETRY,
         keyframes=products.keyframes,
         cloud_points=int(products.cloud.points_map.shape[0]),
-        map_from=products.map_from.value,
+        map_from=products.map_from,
         map_cells=products.grid.shape,
         map_resolution_m=float(products.grid.resolution_m),
         warnings=(*products.pose_warnings, *odometry, *products.db_warnings, *products.warnings),
