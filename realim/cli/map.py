@@ -47,7 +47,7 @@ class MapReport:
     Attributes:
         database: the database file.
         rtabmap_version: its Admin.version.
-        schema: the column set read (0.20.0, 0.22.0, 0.23.0).
+        schema: the column set it was read as: 0.20.0 (0.17 to 0.21), 0.22.0, 0.23.0 (0.23 and newer).
         depth_format: how keyframe depth is stored ("png", "rvl"), None without depth.
         nodes: Node rows.
         poses: which poses placed the keyframes.

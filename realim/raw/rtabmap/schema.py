@@ -67,7 +67,8 @@ class SchemaGeneration(StrEnum):
 
     @classmethod
     def of(cls, version: Version) -> "SchemaGeneration":
-        """The column set a release writes: the newest generation not after it (0.21.13 -> 0.20)."""
+        """The column set a release is read as: the newest generation not after it (0.21.13 -> 0.20); 0.17-0.19
+        have the 0.20 columns realim reads (GlobalDescriptor and the like it does not)."""
         return [g for g in cls if g.version <= version][-1] if version >= (0, 20, 0) else cls.V0_20
 
 
