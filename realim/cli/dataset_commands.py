@@ -9,7 +9,12 @@ from realim.cli.options import existing_path, new_path
 
 @click.group()
 def dataset() -> None:
-    """Operations on a whole dataset folder."""
+    """Operations on a whole dataset folder.
+
+    \b
+    Example:
+        realim dataset share-environments realim-demo/sim-im
+    """
 
 
 @dataset.command("share-environments")
