@@ -263,29 +263,26 @@ class FollowAheadBoard:
 
 
 def _followahead_ranked(session: Session, phase: Phase, subset: Subset) -> FollowAheadBoard:
+    # only the small parts of the column (its JSON paths): the records stay in the database
     query = (
         select(Submission.id, Team.name, Submission.method, Submission.kind, Submission.parameters,
-               Submission.uses_map, Submission.external_data, Submission.created_at, Result.id, Result.followahead)
+               Submission.uses_map, Submission.external_data, Submission.created_at, Result.id,
+               Result.followahead["summary"][subset.value], Result.followahead["windows"])
         .join(Team, Team.id == Submission.team_id)
         .join(Result, Result.id == Submission.result_id)
-        .where(Submission.phase_id == phase.id, Submission.hidden.is_(False), Result.followahead.is_not(None))
+        .where(Submission.phase_id == phase.id, Submission.hidden.is_(False))
     )  # fmt: skip
-    raw, newest = [], None
-    for sid, team, method, kind, params, uses_map, external, created, rid, fa in session.execute(query):
-        part = fa["summary"].get(subset.value)
-        if part is None:
-            continue
-        newest = max(newest or (rid, part, fa), (rid, part, fa), key=lambda n: n[0])
-        raw.append((sid, team, method, kind, params, uses_map, external, created, dict(part["dp_forecast"])))
-    raw.sort(key=lambda r: (-r[8][FOLLOWAHEAD_PRIMARY], r[7], r[0]))
+    found = [r for r in session.execute(query) if r[9] is not None]  # None: no board then, or no such half
+    found.sort(key=lambda r: (-r[9]["dp_forecast"][FOLLOWAHEAD_PRIMARY], r[7], r[0]))
     rows = [Row(rank=i + 1, submission_id=r[0], team=r[1], method=r[2], kind=r[3], parameters=r[4], uses_map=r[5],
-                external_data=r[6], created_at=r[7], values=r[8]) for i, r in enumerate(raw)]  # fmt: skip
-    if newest is None:
+                external_data=r[6], created_at=r[7], values=dict(r[9]["dp_forecast"]))
+            for i, r in enumerate(found)]  # fmt: skip
+    if not found:
         return FollowAheadBoard(rows=rows, bounds=None, frames=0, windows="")
-    _, part, fa = newest
-    bounds = {c: part[c] for c in ("myopic", "dp_truth")}
-    return FollowAheadBoard(rows=rows, bounds=bounds, frames=int(part["dp_truth"]["frames"]),
-                            windows=str(fa["record"]["settings"].get("windows", "every")))  # fmt: skip
+    newest = max(found, key=lambda r: r[8])
+    part = newest[9]
+    return FollowAheadBoard(rows=rows, bounds={c: part[c] for c in ("myopic", "dp_truth")},
+                            frames=int(part["dp_truth"]["frames"]), windows=str(newest[10]))  # fmt: skip
 
 
 def followahead_phase(phase: Phase) -> Phase:

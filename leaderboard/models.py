@@ -197,10 +197,10 @@ class Result(Base):
         private: the private half's record, or None.
         summary: the board's columns per subset: {"all"|"public"|"private": {"path_mm": .., "pose_mm": ..,
             "final_displacement_mm": .., "collision_rate": ..}}, small, so a board of 10,000 rows reads fast.
-        followahead: the follow-ahead task's figures (realim.leaderboard.scoring.followahead_result): {"summary":
-            {"all"|"public"|"private": {"myopic"|"dp_forecast"|"dp_truth": {"area", "tracking_time",
-            "distance", "frames"}}}, "record": the whole set's record}; None when the phase has no follow-ahead
-            board or the result was scored before migration 0002.
+        followahead: the follow-ahead task's figures (realim.leaderboard.scoring.followahead_result): {"windows":
+            "every"|"served", "summary": {"all"|"public"|"private": {"myopic"|"dp_forecast"|"dp_truth": {"area",
+            "tracking_time", "distance", "frames"}}}, "record": the whole set's record}; None when the phase has
+            no follow-ahead board or the result was scored before migration 0002.
     """
 
     __tablename__ = "results"

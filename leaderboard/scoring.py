@@ -61,8 +61,9 @@ def validate_upload(path: Path, phase_set: PhaseSet, max_bytes: int, shown_as: s
 
 
 def followahead_result(record: FollowAheadRecord, phase_set: PhaseSet) -> dict[str, Any]:
-    """What a result keeps of a follow-ahead record: the record, and the three controllers' figures over the whole
-    set and each half (the public half is the whole set when the phase has no private half)."""
+    """What a result keeps of a follow-ahead record: which windows were driven ("every" or "served"), the three
+    controllers' figures over the whole set and each half (the public half is the whole set when the phase has no
+    private half), and the record."""
     seqs = record["per_sequence"]
 
     def over(ids: tuple[str, ...]) -> dict[str, Any]:
@@ -74,7 +75,7 @@ def followahead_result(record: FollowAheadRecord, phase_set: PhaseSet) -> dict[s
         out["public"] = out["all"]
     else:
         out |= {"public": over(halves.public), "private": over(halves.private)}
-    return {"summary": out, "record": dict(record)}
+    return {"windows": record["settings"]["windows"], "summary": out, "record": dict(record)}
 
 
 @dataclass(frozen=True)

@@ -179,7 +179,7 @@ def start_live(sim_dataset: Path, root: Path, database: str | None = None) -> It
         lv = Live(site=site, url=f"http://127.0.0.1:{sock.getsockname()[1]}", dataset=sim_dataset, split=split,
                   admin=tokens[0], team_a=tokens[1], team_b=tokens[2], files=files, worker_log=worker_log,
                   app=server.config.app)  # fmt: skip
-        lv.wait_idle(120)
+        lv.wait_idle(300)  # seeding scores 16 files, each on the follow-ahead task too
         yield lv
     finally:
         server.should_exit = True

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from alembic import command
 from live_site import Live
-from sqlalchemy import text
+from sqlalchemy import select, text
 
 from realim.benchmark.hidden import Half, hidden_index
 from realim.benchmark.prediction import read_prediction
@@ -17,8 +17,10 @@ from realim.benchmark.protocol import load_protocol
 from realim.followahead.table import CONTROLLERS, pool
 from realim.followahead.task import score_followahead, served_episodes
 from realim.format.dataset import open_dataset
+from realim.leaderboard.board import Subset, followahead_board
 from realim.leaderboard.config import PhaseConfig, SiteError, site_config
 from realim.leaderboard.db import Database, _alembic_config, head_revision, upgrade
+from realim.leaderboard.models import Phase, Result, Submission, Team, utcnow
 from realim.leaderboard.phaseset import check_phases
 from realim.models.baselines import predict_baseline
 
@@ -114,11 +116,11 @@ def test_the_bounds_copied_from_an_earlier_record_give_the_same_record(live: Liv
     ds = open_dataset(live.dataset)
     kalman = live.prediction("kalman")
     fresh = score_followahead(kalman, ds, live.split, "val", PROTOCOL)
-    reused = score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=open_record)  # type: ignore[arg-type]
+    reused = score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=open_record)
     assert reused == fresh
     other = {**open_record, "settings": {**open_record["settings"], "episode_s": 5.0}}
     with pytest.raises(ValueError, match="other windows, settings"):
-        score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=other)  # type: ignore[arg-type]
+        score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=other)
 
 
 def test_pooled_sequences_give_the_records_overall_figures(live: Live) -> None:
@@ -127,8 +129,8 @@ def test_pooled_sequences_give_the_records_overall_figures(live: Live) -> None:
     record = score_followahead(pred, ds, live.split, "test", PROTOCOL)
     assert len(record["per_sequence"]) >= 2
     for key in CONTROLLERS:
-        pooled = pool([seq[key] for seq in record["per_sequence"].values()])  # type: ignore[literal-required]
-        figures = record["overall"][key]  # type: ignore[literal-required]
+        pooled = pool([seq[key] for seq in record["per_sequence"].values()])
+        figures = record["overall"][key]
         assert pooled["frames"] == figures["frames"]
         for name in ("area", "tracking_time", "distance"):
             assert pooled[name] == pytest.approx(figures[name], abs=2e-4)
@@ -140,7 +142,7 @@ def test_served_episodes_run_from_each_windows_now_to_its_last_future_frame(live
     assert len(episodes) == served.starts[0].size
     for ep, start in zip(episodes, served.starts[0], strict=True):
         assert ep.frames[0] == start + PROTOCOL.history - 1 and ep.frames[-1] == start + PROTOCOL.window - 1
-        assert (ep.windows == ep.windows[0]).all() and list(ep.lags) == list(range(PROTOCOL.future + 1))  # type: ignore[arg-type]
+        assert (ep.windows == ep.windows[0]).all() and list(ep.lags) == list(range(PROTOCOL.future + 1))
 
 
 def test_a_phase_may_switch_the_board_off_and_must_for_a_stride_over_1(sim_dataset: Path, tmp_path: Path) -> None:
@@ -195,3 +197,36 @@ def test_migration_0002_keeps_existing_phases_with_the_board_on(database_url: st
     with db.engine.begin() as conn:  # and back down
         command.downgrade(_alembic_config(conn), "0001")
     db.dispose()
+
+
+def test_results_without_follow_ahead_figures_are_not_on_its_board(database_url: str) -> None:
+    db = Database(database_url)
+    upgrade(db)
+    figures = {"area": 0.1, "tracking_time": 0.5, "distance": 0.2, "frames": 16}
+    summary = {"myopic": {**figures, "tracking_time": 0.25}, "dp_forecast": figures, "dp_truth": figures}
+    with db.write_session() as session:
+        phase = Phase(name="p", split="default", set_name="test", protocol="realim-v1", opens_at=utcnow(), public=True,
+                      hidden=True, private_share=0.0, per_day=5, total=9, in_flight=2, count_failed=False,
+                      max_upload_mb=1, followahead=True)  # fmt: skip
+        team = Team(name="t")
+        session.add_all([phase, team])
+        session.flush()
+        for k, fa in enumerate((None, {"windows": "served", "summary": {"all": summary, "public": summary}})):
+            sub = Submission(phase_id=phase.id, team_id=team.id, kind="participant", sha256=f"{k:064d}", size_bytes=1,
+                             method=f"m{k}", file_metadata={}, state="scored")  # fmt: skip
+            session.add(sub)
+            session.flush()
+            result = Result(submission_id=sub.id, record={}, public={}, private=None, summary={}, followahead=fa,
+                            protocol_sha256="", scorer_version="", worker="")  # fmt: skip
+            session.add(result)
+            session.flush()
+            sub.result_id = result.id
+    with db.session() as session:
+        phase = session.scalars(select(Phase)).one()
+        board = followahead_board(session, phase, Subset.PUBLIC)
+        private = followahead_board(session, phase, Subset.PRIVATE)
+    db.dispose()
+    assert [r.method for r in board.rows] == ["m1"] and board.rows[0].values == figures
+    assert board.bounds == {"myopic": summary["myopic"], "dp_truth": figures}
+    assert board.windows == "served" and board.frames == 16
+    assert private.rows == [] and private.bounds is None  # no private half: nothing to show

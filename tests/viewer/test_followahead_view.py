@@ -6,10 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from test_viewer_app import connected, points
 from test_viewer_browser import MAX_POINTS, near, scene_of
 
 from realim.benchmark.protocol import load_protocol
+from realim.cli import cli
 from realim.followahead.dp import plan_dp
 from realim.followahead.task import TaskParams, TaskSetup, person_yaw, start_pose
 from realim.format.dataset import open_dataset
@@ -85,7 +87,7 @@ def test_the_plan_of_the_selected_window_is_the_planners_drawn_as_arrows(app: Vi
     assert executed.shape == (PROTOCOL.future + 1, 3)
     np.testing.assert_allclose(executed[0], expected[0])
     step_m = np.linalg.norm(np.diff(executed[:, :2], axis=0), axis=1)
-    assert step_m.max() <= load_rig().base.v_max_mps / PROTOCOL.rate_hz + 1e-9  # type: ignore[union-attr]
+    assert step_m.max() <= load_rig().base.v_max_mps / PROTOCOL.rate_hz + 1e-9
     np.testing.assert_array_equal(executed_drawn, pose_arrows(executed, length_m=0.2))
     assert app.panel.windows is not None and app.panel.windows.followahead is not None
     readout = app.panel.windows.followahead.content
@@ -95,9 +97,9 @@ def test_the_plan_of_the_selected_window_is_the_planners_drawn_as_arrows(app: Vi
 def test_the_plan_layer_hides_and_shows_the_arrows(app: ViewerApp) -> None:
     assert app.nodes.plan is not None and app.nodes.plan.group.visible
     box = app.panel.layers[next(layer for layer in app.panel.layers if layer.value == "follow-ahead plan")]
-    box.value = False  # type: ignore[misc]  # viser's setter widens the getter's type
+    box.value = False
     assert not app.nodes.plan.group.visible
-    box.value = True  # type: ignore[misc]
+    box.value = True
     assert app.nodes.plan.group.visible
 
 
@@ -126,3 +128,12 @@ def test_a_browser_shows_the_plan_and_the_drive_as_arrows(app: ViewerApp, tmp_pa
     with chromium(width=960, height=600) as page:
         page.open(app.url)
         page.wait_for(tmp_path / "followahead.png", shows_arrows)  # raises if the arrows never show
+
+
+def test_a_followahead_file_for_other_windows_is_one_line_and_exit_2(
+    other_dataset: Path, baseline_files: dict[str, Path], tmp_path: Path
+) -> None:
+    for path in (tmp_path / "missing.npz", baseline_files["cv"]):  # the cv file forecasts sim_dataset's windows
+        result = CliRunner().invoke(cli, ["view", str(other_dataset), "--followahead", str(path)])
+        assert result.exit_code == 2, result.output
+        assert result.stderr.count("\n") == 1 and str(path) in result.stderr and "Traceback" not in result.output
