@@ -2,6 +2,8 @@
 a 0.23 recording converted exactly as the same recording from 0.21."""
 
 import json
+import shutil
+import sqlite3
 from dataclasses import replace
 from pathlib import Path
 
@@ -104,3 +106,23 @@ def test_synth_raw_refuses_rvl_before_0_21(tmp_path: Path) -> None:
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 2 and "RVL depth needs rtabmap 0.21.10+" in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_a_newer_release_converts_with_a_warning(recordings: dict[RtabmapRelease, Path], tmp_path: Path) -> None:
+    """The 0.23 recording's database claiming 0.24.0: the same sequence, and the report says what was assumed."""
+    folder = recordings[RtabmapRelease.V0_23]
+    newer = tmp_path / "v024.db"
+    shutil.copy(folder / f"{SEQ}.db", newer)
+    with sqlite3.connect(newer) as con:
+        con.execute("UPDATE Admin SET version = '0.24.0'")
+    con.close()
+    outputs = {}
+    for name, db in (("v023", folder / f"{SEQ}.db"), ("v024", newer)):
+        outputs[name] = tmp_path / name / SEQ
+        convert_recording(sorted(folder.glob("*.bag")), db, outputs[name], ConvertOptions(rig=small_rig()))
+    a, b = (read_sequence(outputs[n]) for n in ("v023", "v024"))
+    assert a.cloud is not None and b.cloud is not None and a.robot is not None and b.robot is not None
+    assert np.array_equal(a.cloud.points_map, b.cloud.points_map) and np.array_equal(a.grid.data, b.grid.data)
+    assert np.array_equal(a.robot.T_map_base, b.robot.T_map_base)
+    warnings = json.loads((outputs["v024"] / "sequence.json").read_text())["report"]["warnings"]
+    assert f"{newer}: rtabmap database schema 0.24.0 is newer than realim knows (0.17-0.23)" in warnings[0]
