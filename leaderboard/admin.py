@@ -14,7 +14,7 @@ from realim.leaderboard.auth import AuthError, create_token, revoke_token, team_
 from realim.leaderboard.config import SiteError
 from realim.leaderboard.db import Database
 from realim.leaderboard.models import Event, Phase, Scope, State, Submission, Team, Worker, utcnow
-from realim.leaderboard.queue import cancel, queue_status, requeue_for_rescore
+from realim.leaderboard.queue import cancel, damaged_filter, queue_status, requeue_for_rescore
 
 __all__ = [
     "HOSTED_TEAM",
@@ -79,7 +79,7 @@ def hosted_team(db: Database) -> Team:
 def add_token(db: Database, key: bytes, team_name: str, scope: Scope, label: str = "") -> str:
     """A new token for a team; the text returned is shown once and never stored."""
     team = team_by_name(db, team_name)
-    with db.session() as session:
+    with db.write_session() as session:
         return create_token(session, key, team, scope, label)
 
 
@@ -181,7 +181,8 @@ def set_phase_dates(db: Database, phase_name: str, *, opens: dt.datetime | None 
 
 
 def overview(db: Database, lease_s: float, recent: int = 20) -> dict[str, Any]:
-    """The admin page's figures: the queue, the workers, and the latest errors and failures."""
+    """The admin page's figures: the queue, the workers, the latest errors and failures, and every submission
+    whose stored file is damaged (to restore from a backup)."""
     now = utcnow()
     with db.session() as session:
         status = queue_status(session, lease_s, now)
@@ -197,4 +198,7 @@ def overview(db: Database, lease_s: float, recent: int = 20) -> dict[str, Any]:
                   for e in session.scalars(
                       select(Event).where(Event.state.in_((State.ERROR.value, State.FAILED.value)))
                       .order_by(Event.id.desc()).limit(recent))]  # fmt: skip
-    return {"queue": status.as_json(), "workers": workers, "running": running, "recent_errors": errors}
+        damaged_q = select(Submission).where(*damaged_filter()).order_by(Submission.id)
+        damaged = [{"submission": s.id, "sha256": s.sha256, "message": s.message} for s in session.scalars(damaged_q)]
+    return {"queue": status.as_json(), "workers": workers, "running": running, "recent_errors": errors,
+            "damaged": damaged}  # fmt: skip

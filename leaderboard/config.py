@@ -15,6 +15,7 @@ import yaml
 from realim.errors import RealimError
 
 __all__ = [
+    "DEFAULT_SCORE_TIMEOUT_S",
     "DEFAULT_UPLOAD_MB",
     "Limits",
     "PhaseConfig",
@@ -27,6 +28,7 @@ __all__ = [
 ]
 
 DEFAULT_UPLOAD_MB: Final = 256  # a 2,342-window file is 7.6 MiB; samples (K = 20) make it about 150 MiB
+DEFAULT_SCORE_TIMEOUT_S: Final = 600.0  # a 2,342-window file scores in about 1 s; room for big files and truths
 
 
 class SiteError(RealimError):
@@ -98,6 +100,9 @@ class SiteConfig:
         lease_s: how long a worker's claim on a job lasts without a heartbeat.
         max_attempts: tries of a job that keeps hitting system errors before it is marked `error`.
         database: an SQLAlchemy URL (`postgresql+psycopg://...`); None: the SQLite file in the site folder.
+        score_timeout_s: the longest one scoring may take (reading and checking the stored file, loading the
+            phase's truth in a fresh scoring process, scoring); a job over it is ended and counts as a system
+            error (retried, then `error`).
     """
 
     title: str
@@ -106,6 +111,7 @@ class SiteConfig:
     lease_s: float = 30.0
     max_attempts: int = 3
     database: str | None = None
+    score_timeout_s: float = DEFAULT_SCORE_TIMEOUT_S
 
 
 def _when(value: Any, where: str) -> dt.datetime:
@@ -215,6 +221,7 @@ def load_site_config(path: Path, *, dataset: Path | None = None) -> SiteConfig:
         raise SiteError(msg)
     kinds: dict[str, type | tuple[type, ...]] = {
         "title": str, "dataset": str, "phases": list, "lease_s": (int, float), "max_attempts": int, "database": str,
+        "score_timeout_s": (int, float),
     }  # fmt: skip
     d = _take(doc, kinds, str(path))
     where_ds = dataset or (Path(d["dataset"]) if d.get("dataset") else None)
@@ -224,6 +231,7 @@ def load_site_config(path: Path, *, dataset: Path | None = None) -> SiteConfig:
     phases = tuple(phase_from_dict(p, f"{path}: phases[{i}]") for i, p in enumerate(d.get("phases") or []))
     return site_config(where_ds, title=d.get("title"), phases=phases or None, lease_s=float(d.get("lease_s", 30.0)),
                        max_attempts=int(d.get("max_attempts", 3)), database=d.get("database"),
+                       score_timeout_s=float(d.get("score_timeout_s", DEFAULT_SCORE_TIMEOUT_S)),
                        where=str(path))  # fmt: skip
 
 
@@ -235,12 +243,13 @@ def site_config(
     lease_s: float = 30.0,
     max_attempts: int = 3,
     database: str | None = None,
+    score_timeout_s: float = DEFAULT_SCORE_TIMEOUT_S,
     where: str = "site",
 ) -> SiteConfig:
     """A site configuration; without phases, one phase `test`: the default split's test set under realim-v1.
 
     Raises:
-        SiteError: duplicate phase names, or a lease or attempt count below its minimum.
+        SiteError: duplicate phase names, or a lease, attempt count or scoring time limit below its minimum.
     """
     phases = phases or (PhaseConfig(name="test"),)
     names = [p.name for p in phases]
@@ -250,8 +259,12 @@ def site_config(
     if lease_s < 1.0 or max_attempts < 1:
         msg = f"{where}: lease_s must be >= 1 s and max_attempts >= 1"
         raise SiteError(msg)
+    if score_timeout_s < 1.0:
+        msg = f"{where}: score_timeout_s must be >= 1 s, got {score_timeout_s}"
+        raise SiteError(msg)
     return SiteConfig(title=title or "Real-IM benchmark", dataset=Path(dataset).resolve(), phases=phases,
-                      lease_s=lease_s, max_attempts=max_attempts, database=database)  # fmt: skip
+                      lease_s=lease_s, max_attempts=max_attempts, database=database,
+                      score_timeout_s=score_timeout_s)  # fmt: skip
 
 
 def config_to_dict(config: SiteConfig) -> dict[str, Any]:
@@ -261,6 +274,7 @@ def config_to_dict(config: SiteConfig) -> dict[str, Any]:
         "dataset": str(config.dataset),
         "lease_s": config.lease_s,
         "max_attempts": config.max_attempts,
+        "score_timeout_s": config.score_timeout_s,
         **({"database": config.database} if config.database else {}),
         "phases": [_phase_to_dict(p) for p in config.phases],
     }

@@ -6,12 +6,15 @@ writer at a time) and on PostgreSQL (SKIP LOCKED lets concurrent workers pass ea
 compiler drops the clause). Every later write of a job names its lease id and requires state `running`, so a
 worker whose lease expired, or whose job was cancelled meanwhile, changes nothing (a zombie cannot write a
 stale result).
+
+A stored file whose bytes no longer hash to its name is marked `error` at once (`finish_damaged`: trying again
+cannot mend it); its message begins with `DAMAGED`, which the status and the admin view count and list.
 """
 
 import datetime as dt
 import uuid
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
@@ -20,12 +23,15 @@ from realim.leaderboard.db import Database
 from realim.leaderboard.models import Event, Kind, Result, State, Submission, Worker, utcnow
 
 __all__ = [
+    "DAMAGED",
     "Job",
     "LeaseLost",
     "QueueStatus",
     "cancel",
     "claim",
+    "damaged_filter",
     "event",
+    "finish_damaged",
     "finish_error",
     "finish_failed",
     "finish_scored",
@@ -34,6 +40,9 @@ __all__ = [
     "reap",
     "requeue_for_rescore",
 ]
+
+
+DAMAGED: Final = "stored file damaged"  # the first words of the message of a job whose stored file is damaged
 
 
 class LeaseLost(Exception):  # noqa: N818 (a condition the worker expects, not a fault)
@@ -108,7 +117,7 @@ def heartbeat(db: Database, job: Job, worker: str, lease_s: float) -> bool:
     """Extend a job's lease; False when the lease is lost (expired and reclaimed, or the job cancelled)."""
     now = utcnow()
     try:
-        with db.session() as session:
+        with db.write_session() as session:
             _guarded(session, job, now, lease_expires_at=now + dt.timedelta(seconds=lease_s))
             session.execute(update(Worker).where(Worker.id == worker).values(seen_at=now))
     except LeaseLost:
@@ -171,6 +180,21 @@ def finish_error(db: Database, job: Job, worker: str, message: str, max_attempts
         event(session, job.submission_id, state, text, worker)
         session.execute(update(Worker).where(Worker.id == worker).values(job_id=None, seen_at=now))
     return state
+
+
+def finish_damaged(db: Database, job: Job, worker: str, message: str) -> None:
+    """Mark a job `error` at once: its stored file is damaged (retrying cannot mend it; never costs quota).
+
+    Raises:
+        LeaseLost: the lease was lost; nothing was written.
+    """
+    now = utcnow()
+    text = f"{DAMAGED}: {message}; the host has been told"
+    with db.write_session() as session:
+        _guarded(session, job, now, state=State.ERROR.value, message=text, lease_id=None, lease_expires_at=None,
+                 lease_owner=None)  # fmt: skip
+        event(session, job.submission_id, State.ERROR, text, worker)
+        session.execute(update(Worker).where(Worker.id == worker).values(job_id=None, seen_at=now))
 
 
 def reap(db: Database, max_attempts: int, now: dt.datetime | None = None) -> list[int]:
@@ -241,15 +265,18 @@ class QueueStatus:
     oldest_queued_s: float | None
     workers_alive: int
     errors_24h: int
+    damaged: int = 0
 
     def as_json(self) -> dict[str, Any]:
         """As the API returns it."""
         return {"queued": self.queued, "running": self.running, "oldest_queued_s": self.oldest_queued_s,
-                "workers_alive": self.workers_alive, "errors_24h": self.errors_24h}  # fmt: skip
+                "workers_alive": self.workers_alive, "errors_24h": self.errors_24h,
+                "damaged": self.damaged}  # fmt: skip
 
 
 def queue_status(session: Session, lease_s: float, now: dt.datetime | None = None) -> QueueStatus:
-    """Depth of the queue, age of its oldest job, live workers (seen within two leases), recent errors."""
+    """Depth of the queue, age of its oldest job, live workers (seen within two leases), recent errors, and the
+    submissions held in `error` because their stored file is damaged."""
     now = now or utcnow()
     counts: dict[str, int] = dict(session.execute(
         select(Submission.state, func.count()).where(Submission.state.in_((State.QUEUED.value, State.RUNNING.value)))
@@ -263,6 +290,7 @@ def queue_status(session: Session, lease_s: float, now: dt.datetime | None = Non
         select(func.count()).select_from(Event)
         .where(Event.state == State.ERROR.value, Event.at > now - dt.timedelta(hours=24))
     )  # fmt: skip
+    damaged = session.scalar(select(func.count()).select_from(Submission).where(*damaged_filter()))
     oldest_at = oldest.replace(tzinfo=dt.UTC) if oldest is not None and oldest.tzinfo is None else oldest
     return QueueStatus(
         queued=int(counts.get(State.QUEUED.value, 0)),
@@ -270,4 +298,10 @@ def queue_status(session: Session, lease_s: float, now: dt.datetime | None = Non
         oldest_queued_s=None if oldest_at is None else round((now - oldest_at).total_seconds(), 1),
         workers_alive=int(alive or 0),
         errors_24h=int(errors or 0),
+        damaged=int(damaged or 0),
     )
+
+
+def damaged_filter() -> tuple[Any, ...]:
+    """The WHERE clauses of the submissions held in `error` by a damaged stored file."""
+    return Submission.state == State.ERROR.value, Submission.message.startswith(DAMAGED, autoescape=True)

@@ -24,6 +24,7 @@ from fastapi.responses import JSONResponse
 from realim import __version__
 from realim.leaderboard.api import router as api_router
 from realim.leaderboard.config import SiteError
+from realim.leaderboard.db import DatabaseBusyError
 from realim.leaderboard.intake import Refused
 from realim.leaderboard.pages import router as pages_router
 from realim.leaderboard.scoring import Scorer
@@ -60,6 +61,11 @@ def create_app(site: Site) -> FastAPI:
     @app.exception_handler(Refused)
     async def refused(_request: Request, exc: Refused) -> JSONResponse:
         return JSONResponse({"detail": exc.message}, status_code=exc.status)
+
+    @app.exception_handler(DatabaseBusyError)
+    async def busy(_request: Request, exc: DatabaseBusyError) -> JSONResponse:  # SQLite locked past the whole wait
+        return JSONResponse({"detail": str(exc)}, status_code=HTTPStatus.SERVICE_UNAVAILABLE,
+                            headers={"Retry-After": "5"})  # fmt: skip
 
     @app.exception_handler(RequestValidationError)
     async def invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -2,25 +2,38 @@
 
 An upload streams into `incoming/` under a random name (the client's file name is never used as a path),
 is hashed as it arrives, and only a validated file is moved to `<sha[:2]>/<sha>.npz` and made read-only. A file
-whose bytes are already stored is not stored twice.
+whose bytes are already stored is not stored twice (unless the stored copy is damaged: the new one replaces it).
+
+A file in flight is held under an exclusive `flock` by the process writing it, from before it is named `.part`
+until it is moved or removed. A process killed mid-upload (SIGKILL, a power cut) leaves its `.part` behind with the
+lock released by the kernel; opening the store sweeps such leftovers (every web process and worker opens it at
+its start), so a partial upload is never stored and never lingers. Several processes, on several machines over a
+shared file system, may use one store: a file whose lock is held is another live upload and is left alone.
 """
 
 import contextlib
+import fcntl
 import hashlib
+import time
 import uuid
 from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import BinaryIO, Final
 
-__all__ = ["CHUNK", "SHA256_HEX", "Incoming", "Store", "TooLarge"]
+__all__ = ["CHUNK", "SHA256_HEX", "STALE_NEW_S", "Damaged", "Incoming", "Store", "TooLarge", "file_sha256"]
 
 CHUNK: Final = 1 << 20
 SHA256_HEX: Final = frozenset("0123456789abcdef")
+STALE_NEW_S: Final = 3600.0  # a `.new` file (created, not yet locked) older than this was left by a dead process
 
 
 class TooLarge(Exception):  # noqa: N818 (a condition, not a failure of the store)
     """The upload passed the size cap."""
+
+
+class Damaged(Exception):  # noqa: N818 (a condition the worker reports, not a fault of this module)
+    """A stored file's bytes no longer hash to its name (bit rot, a bad copy or restore, a hand edit)."""
 
 
 @dataclass(frozen=True)
@@ -32,13 +45,53 @@ class Incoming:
     sha256: str
 
 
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes, read in 1 MiB blocks (lower-case hex)."""
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        while block := f.read(CHUNK):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _try_lock(f: BinaryIO) -> bool:
+    """Take the exclusive lock of an open file without waiting; False when another process holds it."""
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
 class Store:
     """A content-addressed folder of read-only files."""
 
     def __init__(self, root: Path) -> None:
+        """Open (or make) a store and sweep the uploads that dead processes left in `incoming/`."""
         self.root = Path(root)
         self.incoming = self.root / "incoming"
         self.incoming.mkdir(parents=True, exist_ok=True)
+        self.swept = self.sweep()
+
+    def sweep(self) -> int:
+        """Remove the files in flight whose writer is gone: `.part` files nobody locks, stale `.new` files.
+
+        Returns:
+            How many were removed.
+        """
+        removed = 0
+        for part in self.incoming.glob("*.part"):
+            with contextlib.suppress(FileNotFoundError), part.open("rb") as f:  # gone meanwhile: done or swept
+                if _try_lock(f):  # nobody writes it: its process died before moving or removing it
+                    part.unlink(missing_ok=True)
+                    removed += 1
+        cutoff = time.time() - STALE_NEW_S
+        for new in self.incoming.glob("*.new"):
+            with contextlib.suppress(FileNotFoundError):
+                if new.stat().st_mtime < cutoff:
+                    new.unlink()
+                    removed += 1
+        return removed
 
     def path_of(self, sha256: str) -> Path:
         """Where the file of a sha256 lies (whether or not it is stored).
@@ -51,6 +104,38 @@ class Store:
             raise ValueError(msg)
         return self.root / sha256[:2] / f"{sha256}.npz"
 
+    def verify(self, sha256: str) -> Path:
+        """The stored file of a sha256, checked: its bytes must hash to its name.
+
+        Reads the whole file (a hung shared file system hangs here: the worker's time limit covers it).
+
+        Raises:
+            FileNotFoundError: the file is not there (a store not mounted, or deleted: a system fault).
+            Damaged: its bytes hash to another sha256.
+        """
+        path = self.path_of(sha256)
+        found = file_sha256(path)
+        if found != sha256:
+            msg = (f"stored file {sha256} is damaged: its bytes now hash to {found[:12]}...; restore it from a "
+                   "backup (or have its team upload it again), then re-score the phase")  # fmt: skip
+            raise Damaged(msg)
+        return path
+
+    @contextlib.contextmanager
+    def _in_flight(self) -> Iterator[tuple[Path, BinaryIO]]:
+        """A new locked file in `incoming/` (named `.part` only once locked, so a sweep never takes a live one)."""
+        name = uuid.uuid4().hex
+        new, part = self.incoming / f"{name}.new", self.incoming / f"{name}.part"
+        f = new.open("xb")
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)  # a fresh file: nobody else holds it
+            new.rename(part)  # the lock belongs to the open file and survives the rename
+            yield part, f
+        finally:
+            new.unlink(missing_ok=True)
+            part.unlink(missing_ok=True)  # moved into the store already, or refused: either way gone
+            f.close()  # releases the lock, after the name is gone
+
     @contextlib.asynccontextmanager
     async def receive(self, chunks: AsyncIterator[bytes], max_bytes: int) -> AsyncIterator[Incoming]:
         """Stream an upload to a temporary file, hashing it; the file is removed when the block ends.
@@ -58,43 +143,45 @@ class Store:
         Raises:
             TooLarge: more than `max_bytes` arrived (reading stops there).
         """
-        tmp = self.incoming / f"{uuid.uuid4().hex}.part"
-        digest, size = hashlib.sha256(), 0
-        try:
-            with tmp.open("xb") as f:
-                async for chunk in chunks:
-                    size += len(chunk)
-                    if size > max_bytes:
-                        raise TooLarge
-                    digest.update(chunk)
-                    f.write(chunk)
+        with self._in_flight() as (tmp, f):
+            digest, size = hashlib.sha256(), 0
+            async for chunk in chunks:
+                size += len(chunk)
+                if size > max_bytes:
+                    raise TooLarge
+                digest.update(chunk)
+                f.write(chunk)
+            f.flush()
             yield Incoming(path=tmp, size_bytes=size, sha256=digest.hexdigest())
-        finally:
-            tmp.unlink(missing_ok=True)
 
     @contextlib.contextmanager
     def receive_file(self, source: Path) -> Iterator[Incoming]:
         """A local file copied in as an upload (the hosted submissions take this door)."""
-        tmp = self.incoming / f"{uuid.uuid4().hex}.part"
-        digest, size = hashlib.sha256(), 0
-        try:
-            with source.open("rb") as src, tmp.open("xb") as dst:
-                while block := src.read(CHUNK):
-                    size += len(block)
-                    digest.update(block)
-                    dst.write(block)
+        with self._in_flight() as (tmp, dst), source.open("rb") as src:
+            digest, size = hashlib.sha256(), 0
+            while block := src.read(CHUNK):
+                size += len(block)
+                digest.update(block)
+                dst.write(block)
+            dst.flush()
             yield Incoming(path=tmp, size_bytes=size, sha256=digest.hexdigest())
-        finally:
-            tmp.unlink(missing_ok=True)
+
+    def intact(self, sha256: str) -> bool:
+        """Whether a regular file whose bytes hash to `sha256` is stored (never opens a FIFO or a device)."""
+        path = self.path_of(sha256)
+        return path.is_file() and file_sha256(path) == sha256
 
     def keep(self, incoming: Incoming) -> tuple[Path, bool]:
-        """Move a received file to its place; returns the path and whether it is new (False: stored already)."""
+        """Move a received file to its place; returns the path and whether it is new (False: stored already).
+
+        A stored copy that is damaged is replaced by the new one (the same bytes as its name says).
+        """
         final = self.path_of(incoming.sha256)
-        if final.exists():
+        if final.exists() and self.intact(incoming.sha256):
             return final, False
         final.parent.mkdir(exist_ok=True)
         incoming.path.chmod(0o444)
-        incoming.path.replace(final)
+        incoming.path.replace(final)  # atomic: readers see the old file or the whole new one
         return final, True
 
     def forget(self, sha256: str) -> None:
