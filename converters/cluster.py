@@ -11,7 +11,9 @@ docs/convert.md ("Batch conversion on a Dask cluster") is the user guide.
 import contextlib
 import importlib.metadata
 import logging
+import signal
 import sys
+import threading
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -56,16 +58,15 @@ def batch_client(scheduler: str | None, workers: int) -> Iterator[Client]:
         ConvertError: no scheduler answers at `scheduler`.
     """
     if scheduler is None:
-        with (
-            LocalCluster(  # type: ignore[no-untyped-call]  # distributed leaves its constructors unannotated
+        with _sigint_ignored():
+            cluster = LocalCluster(  # type: ignore[no-untyped-call]  # distributed leaves its constructors unannotated
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=":0",  # any free port: never the warning that 8787 is taken
-                silence_logs=logging.ERROR,
-            ) as cluster,
-            Client(cluster) as client,  # type: ignore[no-untyped-call]
-        ):
+                silence_logs=logging.CRITICAL,  # outcomes are reported per recording; worker shutdown noise is not
+            )
+        with cluster, Client(cluster) as client:  # type: ignore[no-untyped-call]
             yield client
         return
     try:
@@ -82,6 +83,24 @@ def batch_client(scheduler: str | None, workers: int) -> Iterator[Client]:
     with client:
         _check_workers(client)
         yield client
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while a local cluster starts (in the main thread; elsewhere signals cannot be set).
+
+    Worker processes inherit an ignored SIGINT (Python leaves it ignored at start-up), so Ctrl-C in a terminal,
+    which reaches the whole process group, interrupts only this process, which then stops the workers in order;
+    interrupted themselves they would print tracebacks and leak semaphores. A Ctrl-C during the start is lost.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _check_workers(client: Client) -> None:

@@ -2,4 +2,5 @@
 
 from realim.cli import main
 
-main()
+if __name__ == "__main__":  # not when a spawned worker process (a Dask cluster's) imports this module again
+    main()

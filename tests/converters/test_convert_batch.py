@@ -7,6 +7,9 @@ linked, or its MCAP named as bags); the reference is serial `realim convert` of 
 import os
 import re
 import signal
+import socket
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -23,6 +26,7 @@ from raw_recordings import SEQ, empty_bag, recording, rig_of
 
 from realim.cli import cli
 from realim.cli.convert_batch import convert_to_dataset
+from realim.converters import cluster as cluster_module
 from realim.converters.batch import find_recording, read_recordings
 from realim.format.dataset import open_dataset
 from realim.format.validate import validate_path
@@ -322,3 +326,44 @@ def test_convert_jobs_runs_recording_folders_on_a_local_cluster(
     _no_leftovers(out, {f.name for f in folders})
     for f in folders:
         assert _tree(out / f.name) == _tree(serial[f.name]), f.name
+
+
+def test_ctrl_c_leaves_nothing(recordings_yaml: Path, tmp_path: Path) -> None:
+    out = tmp_path / "lab"
+    command = [sys.executable, "-m", "realim", "convert-batch", str(recordings_yaml), "-o", str(out), "--workers", "1"]
+    # its own process group, as a shell's job: Ctrl-C in a terminal reaches the command and its cluster's processes
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob(".lab.partial-*/.attempts/*/*")):  # a task has started converting
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    # one line of realim's; no traceback from the workers (they ignore SIGINT: the command stops them in order)
+    assert "realim: interrupted; nothing half-written was left behind" in stderr.splitlines(), stderr
+    assert "Traceback" not in stderr, stderr
+    _no_leftovers(tmp_path, set())
+
+
+def test_a_bad_scheduler_address_is_one_line(
+    recordings_yaml: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    result = _invoke("convert-batch", recordings_yaml, "-o", tmp_path / "lab", "--scheduler", "head-node")
+    assert result.exit_code == 2
+    assert re.fullmatch(
+        r"realim: error: --scheduler head-node: not a scheduler address \(.*\); give one such as tcp://head:8786\n",
+        result.stderr,
+    )
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(cluster_module, "CONNECT_TIMEOUT_S", 1)
+    result = _invoke("convert-batch", recordings_yaml, "-o", tmp_path / "lab", "--scheduler", f"tcp://127.0.0.1:{port}")
+    assert result.exit_code == 2
+    assert re.fullmatch(
+        rf"realim: error: --scheduler tcp://127.0.0.1:{port}: no Dask scheduler answered within 1 s; start one with "
+        r"`dask scheduler` \(docs/convert.md\), or leave out --scheduler for a local cluster\n",
+        result.stderr,
+    )
+    _no_leftovers(tmp_path, set())
