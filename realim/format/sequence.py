@@ -58,6 +58,7 @@ __all__ = [
     "Style",
     "array_descriptions",
     "data_files",
+    "dataset_root_of",
     "manifest_of",
     "read_cloud",
     "read_complete_sequence",
@@ -422,7 +423,7 @@ def write_sequence(seq: SequenceData, out: Path) -> Path:
     return out
 
 
-def _dataset_root(folder: Path) -> Path | None:
+def dataset_root_of(folder: Path) -> Path | None:
     """The nearest folder above a sequence folder that holds a dataset.json, or None."""
     for parent in folder.resolve().parents:
         if (parent / "dataset.json").is_file():  # realim.format.dataset.DATASET_FILE, which imports this module
@@ -551,7 +552,7 @@ class SequenceReader:
             return None
         root = self._environments
         if root is None:
-            dataset = _dataset_root(self.path)
+            dataset = dataset_root_of(self.path)
             if dataset is None:
                 msg = (
                     f"{self.path}: the sequence shares environment '{ref['id']}' of its dataset, but no folder "

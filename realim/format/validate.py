@@ -292,7 +292,7 @@ def _shared_environment_problems(
     ref, path = manifest["environment"], folder / sq.MANIFEST
     root = environments
     if root is None:
-        dataset_root = next((p for p in folder.resolve().parents if (p / ds.DATASET_FILE).is_file()), None)
+        dataset_root = sq.dataset_root_of(folder)
         if dataset_root is None:
             yield Problem(path, "environment", f"names '{ref['id']}', but no folder above holds a {ds.DATASET_FILE}")
             return

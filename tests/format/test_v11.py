@@ -147,3 +147,14 @@ def test_the_writer_shares_and_checks_environments(sim_dataset: Path, bare_datas
             builder.add(SequenceData(other.meta, other.human, None, other.grid, None, environment="nope"))
     assert validate_dataset(tmp_path / "x") == []
     assert env_module.EnvironmentReader(tmp_path / "x" / "environments" / "hall").has_cloud is False
+
+
+def test_a_sequence_sharing_an_environment_is_read_inside_its_dataset_only(
+    shared_dataset: Path, tmp_path: Path
+) -> None:
+    assert validate_path(shared_dataset / "ha_f1_seq1") == []  # finds environments/ above it
+    lone = shutil.copytree(shared_dataset / "ha_f1_seq1", tmp_path / "lone")
+    lines = [str(p) for p in validate_path(lone)]
+    assert any("environment: names 'ha', but no folder above holds a dataset.json" in line for line in lines), lines
+    with pytest.raises(FormatError, match=r"no folder above it holds a dataset\.json; open it inside its dataset"):
+        _ = SequenceReader(lone).grid
