@@ -127,6 +127,11 @@ def from_database(
         front = front_keyframes(db, keyframes, keyframes_at_most)
         models = db.first_calibration()  # the camera model only: no image decoded again
         camera = mounted_from_calibration(models[0]) if models else None
+        if models and camera is None:
+            warnings.append(
+                f"the front camera model ({models[0].width} x {models[0].height}, {models[0].D.size} distortion "
+                "coefficients) is not one a sequence records (plumb_bob or none): the sequence has no front camera"
+            )
         return DatabaseProducts(
             cloud,
             grid,

@@ -157,3 +157,30 @@ def test_min_confidence_leaves_out_low_confidence_depth(formats_recording: Path,
     reference = read_cloud(tmp_path / "plain" / "cloud.ply")
     assert np.array_equal(points[0], reference.points_map)  # 0: every pixel, as without the column
     assert 0.2 * len(points[0]) < len(points[100]) < 0.8 * len(points[0])  # the right halves left out
+
+
+def test_a_rational_camera_model_decodes_and_is_reported(formats_recording: Path, tmp_path: Path) -> None:
+    """Every keyframe's calibration rewritten as an Azure Kinect's (8 rational coefficients): same K, same cloud."""
+    from dataclasses import replace
+
+    from realim.raw.rtabmap.codecs import decode_calibration, encode_calibration
+
+    rational = np.array([0.4689, -2.7580, 0.0005, -0.0002, 1.6164, 0.3486, -2.5776, 1.5391])
+    db = tmp_path / "kinect.db"
+    shutil.copy(formats_recording / f"{SEQ}.db", db)
+    with sqlite3.connect(db) as con:
+        for node_id, blob in con.execute("SELECT id, calibration FROM Data").fetchall():
+            (model,) = decode_calibration(blob)
+            con.execute(
+                "UPDATE Data SET calibration = ? WHERE id = ?",
+                (encode_calibration(replace(model, D=rational)), node_id),
+            )
+    con.close()
+    assert (
+        run_map(db, tmp_path / "kinect")[0] == 0
+        and run_map(formats_recording / f"{SEQ}.db", tmp_path / "plain")[0] == 0
+    )
+    report = json.loads((tmp_path / "kinect" / "report.json").read_text())
+    assert any("8 distortion coefficients) is not one a sequence records" in w for w in report["warnings"])
+    kinect, plain = (read_cloud(tmp_path / n / "cloud.ply").points_map for n in ("kinect", "plain"))
+    assert np.array_equal(kinect, plain)  # back-projected through K alone, as rtabmap does
