@@ -164,7 +164,7 @@ def share_environments(dataset: Path, *, out: Path | None = None) -> ShareReport
         FormatError: the dataset is invalid (first problem named); nothing is changed.
         OutputExistsError: `out` exists.
     """
-    dataset = Path(dataset)
+    dataset = Path(dataset).resolve()  # "." or a trailing slash still names the folder to swap
     source = ds.open_dataset(dataset)
     if problems := validate_dataset(dataset):  # checksums included: copies are matched by them
         msg = f"{dataset}: {len(problems)} problem(s), first {problems[0]}; fix them (realim validate) first"
