@@ -1,13 +1,17 @@
 """The JSON API under /api/v1 (FastAPI; its OpenAPI document is at /api/v1/openapi.json).
 
-Every refusal is a 4xx whose body is `{"detail": "<one line: what, and the fix>"}`.
+Every refusal is a 4xx (or a 503 when the host must act) whose body is `{"detail": "<one line: what, and the
+fix>"}`; each route declares the statuses it can refuse with (`refusals`), so the OpenAPI document tells a
+client every answer it can get (tests/leaderboard/test_fuzz.py holds the server to it).
 """
 
 from http import HTTPStatus
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+from fastapi import Path as PathParam
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from pydantic import BaseModel
 from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 
@@ -25,6 +29,7 @@ from realim.leaderboard.board import (
     followahead_phase,
     primary_column,
 )
+from realim.leaderboard.config import SiteError
 from realim.leaderboard.intake import Refused, accept, check_open, check_quota
 from realim.leaderboard.limits import quota
 from realim.leaderboard.models import Event, Phase, Result, Submission, Team, utcnow
@@ -42,11 +47,14 @@ from realim.leaderboard.web import (
 )
 
 __all__ = [
+    "MAX_ID",
     "AnyCaller",
     "Ctx",
     "MaybeCaller",
     "OrderQ",
+    "Problem",
     "SortQ",
+    "SubmissionId",
     "SubsetQ",
     "admin_queue",
     "board_csv_route",
@@ -61,6 +69,7 @@ __all__ = [
     "phase_inputs",
     "phase_json",
     "phases",
+    "refusals",
     "rescore",
     "router",
     "status",
@@ -72,6 +81,44 @@ router = APIRouter(prefix="/api/v1")
 Ctx = Annotated[Context, Depends(context)]
 MaybeCaller = Annotated[Caller | None, Depends(optional_caller)]
 AnyCaller = Annotated[Caller, Depends(required_caller)]
+MAX_ID = 2**31 - 1  # ids are 32-bit integer columns; a larger one would overflow the database's parameter
+SubmissionId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="a submission's id")]
+
+
+class Problem(BaseModel):
+    """The body of every refusal."""
+
+    detail: str
+
+
+_MEANING = {
+    HTTPStatus.UNAUTHORIZED: "no token, or a bad, malformed or revoked one",
+    HTTPStatus.FORBIDDEN: "not allowed to this token (or to anyone yet)",
+    HTTPStatus.NOT_FOUND: "no such phase or submission (or not visible to this caller)",
+    HTTPStatus.CONFLICT: "conflicts with the current state",
+    HTTPStatus.REQUEST_ENTITY_TOO_LARGE: "the body is over the phase's cap",
+    HTTPStatus.UNPROCESSABLE_ENTITY: "a parameter or the uploaded file is invalid",
+    HTTPStatus.TOO_MANY_REQUESTS: "over the team's limit in the phase",
+    HTTPStatus.SERVICE_UNAVAILABLE: "the host must act (the phase's data cannot be read or is not exported)",
+}
+
+
+def refusals(*statuses: HTTPStatus) -> dict[int | str, dict[str, Any]]:
+    """The OpenAPI `responses` of a route's refusals, each a `Problem`.
+
+    Declaring 422 also replaces FastAPI's default validation body: this API answers a bad parameter with one
+    line too (server.create_app's handler).
+    """
+    return {int(s): {"model": Problem, "description": _MEANING[s]} for s in statuses}
+
+
+_AUTH = (HTTPStatus.UNAUTHORIZED,)  # a route that reads a token refuses a bad one
+_PARAMS = (HTTPStatus.UNPROCESSABLE_ENTITY,)  # a route whose parameters are typed refuses bad ones
+_BOARD = refusals(*_AUTH, HTTPStatus.FORBIDDEN, HTTPStatus.NOT_FOUND, *_PARAMS)
+_ONE_SUBMISSION = refusals(*_AUTH, HTTPStatus.NOT_FOUND, *_PARAMS)
+_ADMIN = (*_AUTH, HTTPStatus.FORBIDDEN)
+_BINARY = {"type": "string", "format": "binary"}
+_UPLOAD_BODY = {"required": True, "content": {"application/octet-stream": {"schema": _BINARY}}}  # read as a stream
 
 
 def phase_json(ctx: Context, phase: Phase) -> dict[str, Any]:
@@ -105,14 +152,16 @@ def phases(ctx: Ctx) -> list[dict[str, Any]]:
         return [phase_json(ctx, p) for p in session.scalars(select(Phase).order_by(Phase.id))]
 
 
-@router.get("/phases/{phase}", summary="One phase")
+@router.get("/phases/{phase}", summary="One phase", responses=refusals(HTTPStatus.NOT_FOUND, *_PARAMS))
 def phase_detail(phase: str, ctx: Ctx) -> dict[str, Any]:
     """A phase with its dates, protocol and limits."""
     return phase_json(ctx, ctx.phase(phase))
 
 
 @router.get("/phases/{phase}/inputs", summary="The phase's served inputs (histories and local maps, never futures)",
-            response_class=FileResponse)  # fmt: skip
+            response_class=Response,
+            responses={200: {"content": {"application/octet-stream": {"schema": _BINARY}}, "description": "the .npz"},
+                       **refusals(HTTPStatus.NOT_FOUND, HTTPStatus.SERVICE_UNAVAILABLE, *_PARAMS)})  # fmt: skip
 def phase_inputs(phase: str, ctx: Ctx) -> FileResponse:
     """The `realim windows` export of the phase's scored windows: what a model needs, without any future."""
     p = ctx.phase(phase)
@@ -140,7 +189,7 @@ SortQ = Annotated[str | None, Query(description="column key to order by, e.g. po
 OrderQ = Annotated[str, Query(pattern="^(asc|desc)$")]
 
 
-@router.get("/phases/{phase}/board", summary="A board as JSON", response_class=JSONResponse)
+@router.get("/phases/{phase}/board", summary="A board as JSON", response_class=JSONResponse, responses=_BOARD)
 def board_json(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ = Subset.PUBLIC, sort: SortQ = None,
                order: OrderQ = "asc") -> JSONResponse:  # fmt: skip
     """Ranked rows of a phase's board; every figure is an error in mm (collision: a rate), lower is better."""
@@ -155,7 +204,9 @@ def board_json(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ = Subs
     return JSONResponse(body)  # already plain JSON: skip the response model's per-row validation
 
 
-@router.get("/phases/{phase}/board.csv", summary="A board as CSV", response_class=PlainTextResponse)
+@router.get("/phases/{phase}/board.csv", summary="A board as CSV", response_class=Response,
+            responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "the rows"},
+                       **_BOARD})  # fmt: skip
 def board_csv_route(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ = Subset.PUBLIC, sort: SortQ = None,
                     order: OrderQ = "asc") -> PlainTextResponse:  # fmt: skip
     """The same rows as the JSON board, one line each."""
@@ -164,7 +215,8 @@ def board_csv_route(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ =
     return PlainTextResponse(board_csv(rows, columns(p.protocol)), media_type="text/csv", headers=headers)
 
 
-@router.get("/phases/{phase}/followahead", summary="The follow-ahead task board as JSON", response_class=JSONResponse)
+@router.get("/phases/{phase}/followahead", summary="The follow-ahead task board as JSON", response_class=JSONResponse,
+            responses=_BOARD)  # fmt: skip
 def followahead_json(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ = Subset.PUBLIC) -> JSONResponse:
     """The DP + forecast planner's view figures per submission, ranked on its Tracking time (higher is better),
     with the myopic (lower bound) and DP + ground truth (upper bound) rows, which no file changes."""
@@ -182,7 +234,8 @@ def followahead_json(phase: str, ctx: Ctx, caller: MaybeCaller, subset: SubsetQ 
     return JSONResponse(body)
 
 
-@router.get("/phases/{phase}/limits", summary="Your team's remaining quota in a phase")
+@router.get("/phases/{phase}/limits", summary="Your team's remaining quota in a phase",
+            responses=refusals(*_AUTH, HTTPStatus.NOT_FOUND, *_PARAMS))  # fmt: skip
 def limits(phase: str, ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
     """Remaining submissions (rolling 24 hours, total, in flight) and when the next slot opens."""
     p = ctx.phase(phase)
@@ -192,7 +245,12 @@ def limits(phase: str, ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
 
 @router.post("/phases/{phase}/submissions", status_code=HTTPStatus.ACCEPTED,
              summary="Upload a prediction file (the request body: the .npz bytes)",
-             responses={401: {}, 403: {}, 409: {}, 413: {}, 422: {}, 429: {}})  # fmt: skip
+             openapi_extra={"requestBody": _UPLOAD_BODY},
+             responses={200: {"description": "a replay: the submission this Idempotency-Key was first used for",
+                              "content": {"application/json": {"schema": {"type": "object"}}}},
+                        **refusals(*_AUTH, HTTPStatus.FORBIDDEN, HTTPStatus.NOT_FOUND, HTTPStatus.CONFLICT,
+                                   HTTPStatus.REQUEST_ENTITY_TOO_LARGE, *_PARAMS, HTTPStatus.TOO_MANY_REQUESTS,
+                                   HTTPStatus.SERVICE_UNAVAILABLE)})  # fmt: skip
 async def submit(
     phase: str,
     request: Request,
@@ -228,13 +286,13 @@ async def submit(
     return JSONResponse(body, status_code=HTTPStatus.OK if done.replayed else HTTPStatus.ACCEPTED)
 
 
-@router.get("/me", summary="Who a token belongs to")
+@router.get("/me", summary="Who a token belongs to", responses=refusals(*_AUTH))
 def me(caller: AnyCaller) -> dict[str, Any]:
     """The token's team and scope."""
     return {"team": caller.team, "scope": caller.scope.value, "token": caller.token_id}
 
 
-@router.get("/submissions", summary="Your team's submissions and remaining quota")
+@router.get("/submissions", summary="Your team's submissions and remaining quota", responses=refusals(*_AUTH))
 def my_submissions(ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
     """Every submission of the caller's team, newest first, with each phase's quota."""
     now = utcnow()
@@ -256,6 +314,8 @@ def my_submissions(ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
 
 
 def _load(ctx: Context, submission_id: int, caller: Caller | None) -> dict[str, Any]:
+    if not 1 <= submission_id <= MAX_ID:  # the pages pass their own, unbounded, id here
+        raise Refused(HTTPStatus.NOT_FOUND, f"no submission {submission_id}")
     with ctx.db.session() as session:
         sub = session.get(Submission, submission_id)
         if sub is None:
@@ -268,14 +328,16 @@ def _load(ctx: Context, submission_id: int, caller: Caller | None) -> dict[str, 
         return submission_json(sub, team, phase, access, results, events)
 
 
-@router.get("/submissions/{submission_id}", summary="One submission: state, metadata, every figure")
-def submission(submission_id: int, ctx: Ctx, caller: MaybeCaller) -> dict[str, Any]:
+@router.get("/submissions/{submission_id}", summary="One submission: state, metadata, every figure",
+            responses=_ONE_SUBMISSION)  # fmt: skip
+def submission(submission_id: SubmissionId, ctx: Ctx, caller: MaybeCaller) -> dict[str, Any]:
     """A submission's state and history (its team and admins), and its public figures (anyone, once on the board)."""
     return _load(ctx, submission_id, caller)
 
 
-@router.delete("/submissions/{submission_id}", summary="Cancel a queued or running submission (costs no quota)")
-def cancel_submission(submission_id: int, ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
+@router.delete("/submissions/{submission_id}", summary="Cancel a queued or running submission (costs no quota)",
+               responses=refusals(*_AUTH, HTTPStatus.NOT_FOUND, HTTPStatus.CONFLICT, *_PARAMS))  # fmt: skip
+def cancel_submission(submission_id: SubmissionId, ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
     """Cancel one of your team's submissions before it is scored; a cancelled job is never scored."""
     with ctx.db.write_session() as session:
         sub = session.get(Submission, submission_id)
@@ -287,22 +349,31 @@ def cancel_submission(submission_id: int, ctx: Ctx, caller: AnyCaller) -> dict[s
     return {"submission": submission_id, "state": "cancelled"}
 
 
-@router.post("/admin/submissions/{submission_id}/hide", summary="Hide a submission from the boards (admin)")
-def hide(submission_id: int, ctx: Ctx, caller: AnyCaller, hidden: bool = True) -> dict[str, Any]:
+@router.post("/admin/submissions/{submission_id}/hide", summary="Hide a submission from the boards (admin)",
+             responses=refusals(*_ADMIN, HTTPStatus.NOT_FOUND, *_PARAMS))  # fmt: skip
+def hide(submission_id: SubmissionId, ctx: Ctx, caller: AnyCaller, hidden: bool = True) -> dict[str, Any]:
     """Hide (or, with hidden=false, show again) a submission on every board."""
     require_admin(caller)
-    set_hidden(ctx.db, submission_id, hidden)
+    try:
+        set_hidden(ctx.db, submission_id, hidden)
+    except SiteError as err:
+        raise Refused(HTTPStatus.NOT_FOUND, str(err)) from err
     return {"submission": submission_id, "hidden": hidden}
 
 
-@router.post("/admin/phases/{phase}/rescore", summary="Score every submission of a phase again (admin)")
+@router.post("/admin/phases/{phase}/rescore", summary="Score every submission of a phase again (admin)",
+             responses=refusals(*_ADMIN, HTTPStatus.NOT_FOUND, *_PARAMS))  # fmt: skip
 def rescore(phase: str, ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
     """Queue every scored submission again, hosted ones first; boards show the new results as they land."""
     require_admin(caller)
-    return {"phase": phase, "queued": rescore_phase(ctx.db, phase, f"requested by {caller.team}")}
+    try:
+        queued = rescore_phase(ctx.db, phase, f"requested by {caller.team}")
+    except SiteError as err:
+        raise Refused(HTTPStatus.NOT_FOUND, str(err)) from err
+    return {"phase": phase, "queued": queued}
 
 
-@router.get("/admin/queue", summary="Queue, workers and recent errors (admin)")
+@router.get("/admin/queue", summary="Queue, workers and recent errors (admin)", responses=refusals(*_ADMIN))
 def admin_queue(ctx: Ctx, caller: AnyCaller) -> dict[str, Any]:
     """Everything the admin page shows."""
     require_admin(caller)

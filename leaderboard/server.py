@@ -10,12 +10,14 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from http import HTTPStatus
 from pathlib import Path
 from typing import Any
 
+import httpx
 import uvicorn
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -32,7 +34,18 @@ from realim.leaderboard.site import Site
 from realim.leaderboard.store import Store
 from realim.leaderboard.web import Context
 
-__all__ = ["Echo", "ServeOptions", "bind", "create_app", "log_config", "serve", "start_workers", "stop_workers"]
+__all__ = [
+    "Echo",
+    "ServeOptions",
+    "Spawned",
+    "bind",
+    "create_app",
+    "log_config",
+    "serve",
+    "spawn",
+    "start_workers",
+    "stop_workers",
+]
 
 Echo = Callable[[str], None]
 
@@ -179,3 +192,53 @@ def serve(site: Site, options: ServeOptions, echo: Echo = print) -> None:
     finally:
         stop_workers(procs)
         sock.close()
+
+
+@dataclass
+class Spawned:
+    """A site served by `realim leaderboard serve` in a process of its own (tests, benchmarks, local trials).
+
+    Attributes:
+        process: the web process (its workers are its children).
+        url: where it answers, e.g. http://127.0.0.1:41234.
+    """
+
+    process: subprocess.Popen[str]
+    url: str
+
+    def stop(self, timeout_s: float = 30.0) -> None:
+        """Stop it as Ctrl-C would (SIGTERM: it stops its workers first)."""
+        self.process.terminate()
+        try:
+            self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+
+
+def spawn(site_root: Path, *, workers: int = 0, poll_s: float = 1.0, timeout_s: float = 60.0,
+          env: dict[str, str] | None = None) -> Spawned:  # fmt: skip
+    """Start `realim leaderboard serve SITE --port 0` (loopback, a free port) and wait until it answers.
+
+    Raises:
+        SiteError: it exited or did not answer within `timeout_s` (the message holds its last output).
+    """
+    cmd = [sys.executable, "-m", "realim", "leaderboard", "serve", str(site_root), "--host", "127.0.0.1", "--port",
+           "0", "--workers", str(workers), "--poll", str(poll_s)]  # fmt: skip
+    # its log goes to SITE/logs/server.log; a pipe that nobody reads would block it once full
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+    line = proc.stdout.readline() if proc.stdout else ""  # "serving SITE at http://HOST:PORT/ with N worker(s); ..."
+    url = line.partition(" at ")[2].partition("/ with")[0]
+    deadline = time.monotonic() + timeout_s
+    while url and proc.poll() is None and time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{url}/api/v1/status", timeout=5).status_code == HTTPStatus.OK:
+                return Spawned(process=proc, url=url)
+        except httpx.TransportError:
+            time.sleep(0.1)
+    Spawned(process=proc, url=url).stop()
+    said = line.strip()[-200:] or "no output"
+    msg = f"realim leaderboard serve {site_root} did not start ({said}); see {site_root}/logs/server.log"
+    raise SiteError(msg)
