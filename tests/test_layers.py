@@ -26,6 +26,7 @@ LAYER_OF_PREFIX = (
     ("realim.viewer", "viewer"),
     ("realim.followahead", "followahead"),
     ("realim.figures", "figures"),
+    ("realim.interop", "interop"),
     ("realim.leaderboard", "leaderboard"),
     ("realim.cli", APPS),
     ("realim.demo", APPS),
@@ -46,6 +47,8 @@ ALLOWED = {
     # the task score: reads prediction files and sequences, the rig profile for the robot; never the simulator
     "followahead": {BASE, "format", "raw", "benchmark", "followahead"},
     "figures": {BASE, "format", "benchmark", "figures"},
+    # importers and exporters of foreign data: the authors' npz needs windows, actor frames and local maps
+    "interop": {BASE, "format", "raw", "benchmark", "interop"},
     # the follow-ahead board: the worker scores every file on the task too
     "leaderboard": {BASE, "format", "benchmark", "models", "followahead", "leaderboard"},
 }

@@ -1,0 +1,131 @@
+"""`realim import KIND ...` and `realim export KIND ...`: data realim did not make, in and out (docs/interop.md)."""
+
+from pathlib import Path
+
+import click
+
+from realim.cli.options import existing_path, new_path
+
+_POSITIVE = click.FloatRange(0.0, min_open=True)
+_LICENCE_HELP = "The source's licence (e.g. 'CC BY-NC 4.0'), recorded in every manifest's provenance."
+
+
+@click.group("import")
+def import_group() -> None:
+    """Import data realim did not make into a realim dataset.
+
+    \b
+    Example:
+        realim import tracks biwi_eth.txt --time-scale 0.04 --licence "research only" -o eth
+    """
+
+
+@click.group("export")
+def export_group() -> None:
+    """Export a realim dataset for code realim did not write.
+
+    \b
+    Example:
+        realim export authors realim-demo/sim-im --split default --set train -o npz/
+    """
+
+
+@import_group.command("tracks")
+@click.argument("files", nargs=-1, required=True, type=existing_path)
+@click.option("-o", "--out", type=new_path, required=True, help="Dataset folder to write (never overwritten).")
+@click.option(
+    "--columns",
+    default="t,id,x,y",
+    show_default=True,
+    help="Role of each column by position: t, id, x, y, z, or - to ignore one (ETH/UCY: t,id,x,y).",
+)
+@click.option("--delimiter", default=None, help="Column separator (default: ',' for .csv, else whitespace).")
+@click.option("--header-lines", type=click.IntRange(0), default=0, show_default=True, help="Lines to skip per file.")
+@click.option(
+    "--time-scale",
+    type=_POSITIVE,
+    default=1.0,
+    show_default=True,
+    help="Seconds per unit of the time column (frame numbers at 25 fps: 0.04).",
+)
+@click.option("--time-offset", type=float, default=0.0, show_default=True, help="Seconds added to every time.")
+@click.option("--unit", type=click.Choice(["m", "cm", "mm"]), default="m", show_default=True, help="Unit of x, y, z.")
+@click.option(
+    "--root-height",
+    type=float,
+    default=0.9,
+    show_default=True,
+    help="Root (hip centre) height in metres where the file has no z column.",
+)
+@click.option(
+    "--max-gap",
+    type=_POSITIVE,
+    default=None,
+    help="Split a track where rows are further apart, seconds (default: 3 median steps).",
+)
+@click.option(
+    "--min-frames",
+    type=click.IntRange(2),
+    default=2,
+    show_default=True,
+    help="Drop pieces of tracks with fewer frames.",
+)
+@click.option("--map", "map_yaml", type=existing_path, default=None, help="A ROS map_server YAML as the map.")
+@click.option("--map-image", type=existing_path, default=None, help="A floor-plan image (PGM, PNG) as the map.")
+@click.option("--resolution", type=_POSITIVE, default=None, help="With --map-image: metres per pixel.")
+@click.option("--origin", type=(float, float), default=None, help="With --map-image: X Y of its lower-left corner, m.")
+@click.option(
+    "--free",
+    type=click.Choice(["white", "black"]),
+    default="white",
+    show_default=True,
+    help="With --map-image: the colour of free space.",
+)
+@click.option("--building", default=None, help="Building code of the sequences (default: the first file's stem).")
+@click.option("--licence", default="unknown", show_default=True, help=_LICENCE_HELP)
+def tracks_command(
+    files: tuple[Path, ...], out: Path, columns: str, delimiter: str | None, header_lines: int, time_scale: float,
+    time_offset: float, unit: str, root_height: float, max_gap: float | None, min_frames: int,
+    map_yaml: Path | None, map_image: Path | None, resolution: float | None, origin: tuple[float, float] | None,
+    free: str, building: str | None, licence: str,
+) -> None:  # fmt: skip
+    """Path-only trajectories (CSV or whitespace text, one row per time and track) as a dataset of robot-less,
+    root-only sequences, one per track (split at gaps), sharing one map.
+
+    \b
+    Examples:
+        realim import tracks eth.txt --time-scale 0.04 -o eth             (ETH/UCY: frame ped x y)
+        realim import tracks mall.csv --header-lines 1 --columns id,t,x,y,z --unit mm \\
+            --map-image plan.png --resolution 0.05 --origin -10 -5 -o mall
+    """
+    from realim.errors import FormatError
+    from realim.interop.tracks import FreeColour, ImageMap, TrackOptions, import_tracks, parse_columns
+
+    image = None
+    if map_image is not None:
+        if resolution is None or origin is None:
+            msg = f"{map_image}: --map-image needs --resolution and --origin (the image's lower-left corner)"
+            raise FormatError(msg)
+        image = ImageMap(image=map_image, resolution_m=resolution, origin_xy_m=origin, free=FreeColour(free))
+    options = TrackOptions(
+        columns=parse_columns(columns),
+        delimiter=delimiter,
+        header_lines=header_lines,
+        time_scale_s=time_scale,
+        time_offset_s=time_offset,
+        length_scale_m={"m": 1.0, "cm": 0.01, "mm": 0.001}[unit],
+        root_height_m=root_height,
+        max_gap_s=max_gap,
+        min_frames=min_frames,
+    )
+    report = import_tracks(
+        list(files), out, options, map_yaml=map_yaml, map_image=image, building=building, licence=licence,
+        progress=True,
+    )  # fmt: skip
+    click.echo(
+        f"{report.path}: {report.sequences} sequence(s) from {report.tracks} track(s), {report.frames} frames; "
+        f"{report.dropped_pieces} piece(s) under {min_frames} frames left out"
+    )
+
+
+COMMANDS = (import_group, export_group)
