@@ -15,7 +15,7 @@ from realim.errors import ConvertError
 from realim.raw.rig import DEFAULT_RIG, RigProfile, load_rig
 from realim.schema import schema_errors
 
-__all__ = ["BatchJob", "JobOutcome", "RecordingList", "find_recording", "read_recordings"]
+__all__ = ["BatchJob", "JobOutcome", "RecordingList", "failure_summary", "find_recording", "read_recordings"]
 
 _DOCS = "docs/convert.md#batch-conversion-on-a-dask-cluster"
 
@@ -82,6 +82,12 @@ class JobOutcome:
     def line(self) -> str:
         """The line printed when the job ends."""
         return f"converted {self.sequence_id}" if self.error is None else f"failed {self.sequence_id}: {self.error}"
+
+
+def failure_summary(failed: list[JobOutcome], total: int) -> str:
+    """One line for the failed jobs: '2 of 5 recordings failed: a (why); b (why)'."""
+    why = "; ".join(f"{o.sequence_id} ({o.error})" for o in failed)
+    return f"{len(failed)} of {total} recordings failed: {why}"
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Final
 
 import click
 
-from realim.cli.options import existing_path, new_path
+from realim.cli.options import existing_path, keyframes_option, new_path
 
 if TYPE_CHECKING:
     from realim.converters.batch import JobOutcome, RecordingList
@@ -44,11 +44,6 @@ def dataset_splits(building_of: dict[str, str], *, seed: int) -> "list[Split]":
     return splits
 
 
-def _failure_summary(failed: "list[JobOutcome]", total: int) -> str:
-    """'2 of 5 recordings failed: a (why); b (why)'."""
-    return f"{len(failed)} of {total} recordings failed: " + "; ".join(f"{o.sequence_id} ({o.error})" for o in failed)
-
-
 def convert_to_dataset(
     recordings: "RecordingList",
     out: Path,
@@ -82,6 +77,7 @@ def convert_to_dataset(
         ConvertError: a recording failed without `keep_going` (the others are cancelled), or every one failed.
         OutputExistsError: `out` exists already.
     """
+    from realim.converters.batch import failure_summary
     from realim.converters.cluster import batch_client, run_batch
     from realim.errors import ConvertError
     from realim.format.dataset import dataset_writer
@@ -98,7 +94,7 @@ def convert_to_dataset(
         if failed and (not keep_going or len(failed) == len(jobs)):
             unfinished = f", {len(jobs) - len(outcomes)} cancelled" if len(outcomes) < len(jobs) else ""
             fix = "fix them" if keep_going else "fix it or pass --keep-going to write the others"
-            msg = f"{_failure_summary(failed, len(jobs))}{unfinished}; nothing written at {out}; {fix}"
+            msg = f"{failure_summary(failed, len(jobs))}{unfinished}; nothing written at {out}; {fix}"
             raise ConvertError(msg)
         for outcome in outcomes:
             if outcome.folder is not None:
@@ -126,13 +122,7 @@ def convert_to_dataset(
     help="Worker processes of the local cluster [default: one per two cores].",
 )
 @click.option("--keep-going", is_flag=True, help="Write the dataset from the recordings that converted; list the rest.")
-@click.option(
-    "--keyframes",
-    type=click.IntRange(min=0),
-    default=150,
-    show_default=True,
-    help="Keyframe images kept per camera for the viewer, at least 2 s apart (0: none).",
-)
+@keyframes_option
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the dataset's splits.")
 @click.option("--quiet", is_flag=True, help="No progress bar (the line per recording stays).")
 @click.pass_context
@@ -161,7 +151,7 @@ def convert_batch(
         realim convert-batch recordings.yaml -o real-im --workers 2
         realim convert-batch recordings.yaml -o /shared/real-im --scheduler tcp://head:8786 --keep-going
     """
-    from realim.converters.batch import read_recordings
+    from realim.converters.batch import failure_summary, read_recordings
     from realim.errors import ConvertError
 
     if scheduler is not None and workers is not None:
@@ -180,7 +170,7 @@ def convert_batch(
     failed = [o for o in outcomes if o.error is not None]
     click.echo(f"wrote {out} ({len(outcomes) - len(failed)} sequences)")
     if failed:
-        click.echo(f"realim: {_failure_summary(failed, len(outcomes))}; the dataset holds the others", err=True)
+        click.echo(f"realim: {failure_summary(failed, len(outcomes))}; the dataset holds the others", err=True)
         ctx.exit(1)
 
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from realim.cli.options import existing_path, new_path
+from realim.cli.options import existing_path, keyframes_option, new_path
 
 if TYPE_CHECKING:
     from realim.converters.options import ConvertOptions
@@ -30,7 +30,7 @@ def _convert_folders_on_cluster(folders: list[Path], out: Path, options: "Conver
         ConvertError: some recordings failed (the others are written).
         OutputExistsError: an output exists and `options.force` is off (checked before converting anything).
     """
-    from realim.converters.batch import BatchJob, find_recording
+    from realim.converters.batch import BatchJob, failure_summary, find_recording
     from realim.converters.cluster import batch_client, run_batch
     from realim.converters.output import move_replacing
     from realim.errors import ConvertError
@@ -56,8 +56,7 @@ def _convert_folders_on_cluster(folders: list[Path], out: Path, options: "Conver
         shutil.rmtree(staging, ignore_errors=True)
     failed = [o for o in outcomes if o.error is not None]
     if failed:
-        why = "; ".join(f"{o.sequence_id} ({o.error})" for o in failed)
-        msg = f"{len(failed)} of {len(jobs)} recordings failed: {why}; the others were written"
+        msg = f"{failure_summary(failed, len(jobs))}; the others were written"
         raise ConvertError(msg)
 
 
@@ -91,13 +90,7 @@ def _convert_folders_on_cluster(folders: list[Path], out: Path, options: "Conver
     help="Recordings converted in parallel, each a task of a local Dask cluster (recording folders; "
     "needs the 'cluster' extra).",
 )
-@click.option(
-    "--keyframes",
-    type=click.IntRange(min=0),
-    default=150,
-    show_default=True,
-    help="Keyframe images kept per camera for the viewer, at least 2 s apart (0: none).",
-)
+@keyframes_option
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def convert(
     inputs: tuple[Path, ...],

@@ -6,3 +6,12 @@ import click
 
 existing_path = click.Path(exists=True, path_type=Path)
 new_path = click.Path(exists=False, path_type=Path)
+
+# the converters' KEYFRAMES_PER_CAMERA, spelled out so that `realim` starts without importing the converters
+keyframes_option = click.option(
+    "--keyframes",
+    type=click.IntRange(min=0),
+    default=150,
+    show_default=True,
+    help="Keyframe images kept per camera for the viewer, at least 2 s apart (0: none).",
+)
