@@ -110,8 +110,8 @@ class Checkpoint:
 
     @property
     def complete(self) -> bool:
-        """True when every epoch of the run is done."""
-        return self.epoch >= self.config.train.epochs
+        """True when the run is finished: every epoch done, or stopped early on validation (no training state)."""
+        return self.training is None
 
     @property
     def method(self) -> str:

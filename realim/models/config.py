@@ -90,8 +90,12 @@ class PathNetConfig:
         mlp_width: hidden width of the bottleneck MLP (authors: 16 * 8f = 4096).
         heatmap_std_cells: standard deviation of the history heatmaps' Gaussians, cells (authors: 2).
         softargmax_beta: inverse temperature of the soft-argmax over predicted heatmaps (authors: 100).
-        prior_bias: start the output layer's bias at the logit of 1 / S^2, the share of positive cells in the
-            one-hot labels, instead of PyTorch's default (authors); see docs/models.md.
+        prior_bias: start the output layer's bias at the logit of the labels' mean value per cell (1 / S^2 for
+            one-hot labels) instead of PyTorch's default (authors); see docs/models.md.
+        label_std_cells: the L_map labels: 0 is the authors' one-hot cell a position falls in, > 0 a Gaussian of
+            this standard deviation (cells) drawn like the history's, whose soft-argmax is the position itself.
+        refine: add a linear regression head on the bottleneck MLP's features that corrects the soft-argmax path
+            by an offset per frame (reaches beyond the map's edge and between cell centres).
     """
 
     features: int
@@ -99,9 +103,16 @@ class PathNetConfig:
     heatmap_std_cells: float = 2.0
     softargmax_beta: float = 100.0
     prior_bias: bool = False
+    label_std_cells: float = 0.0
+    refine: bool = False
 
     def __post_init__(self) -> None:
-        _check(self, "pathnet", positive=("features", "mlp_width", "heatmap_std_cells", "softargmax_beta"))
+        _check(
+            self,
+            "pathnet",
+            positive=("features", "mlp_width", "heatmap_std_cells", "softargmax_beta"),
+            non_negative=("label_std_cells",),
+        )
 
 
 @dataclass(frozen=True)
@@ -180,7 +191,13 @@ class TrainConfig:
         lr_pose: the pose network's learning rate (PoseNet or TR).
         lr_step_epochs: StepLR step, epochs.
         lr_gamma: StepLR factor.
-        seed: seed of the initial weights, the shuffling and dropout.
+        seed: seed of the initial weights, the shuffling, dropout and augmentation.
+        mirror: augment each training batch with mirror images (actor y -> -y of map, history and future
+            together), half of the windows at random.
+        rotate_deg: augment by rotating map, history and future together about the actor's origin by a uniform
+            angle in [-rotate_deg, rotate_deg] degrees (0: off).
+        patience: stop when the validation path error has not improved for this many epochs and keep the best
+            epoch's weights (0: train every epoch, keep the last).
     """
 
     epochs: int
@@ -190,13 +207,16 @@ class TrainConfig:
     lr_step_epochs: int
     lr_gamma: float
     seed: int = 0
+    mirror: bool = False
+    rotate_deg: float = 0.0
+    patience: int = 0
 
     def __post_init__(self) -> None:
         _check(
             self,
             "train",
             positive=("epochs", "batch_size", "lr_pathnet", "lr_pose", "lr_step_epochs", "lr_gamma"),
-            non_negative=("seed",),
+            non_negative=("seed", "rotate_deg", "patience"),
         )
 
 

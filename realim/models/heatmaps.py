@@ -15,7 +15,15 @@ from torch import Tensor
 from realim.benchmark.protocol import LocalMapSpec
 from realim.errors import ModelError
 
-__all__ = ["MapGeometry", "binary_heatmaps", "cell_coordinates", "gaussian_heatmaps", "soft_argmax"]
+__all__ = [
+    "MapGeometry",
+    "binary_heatmaps",
+    "cell_coordinates",
+    "gaussian_heatmaps",
+    "label_heatmaps",
+    "label_mean",
+    "soft_argmax",
+]
 
 
 @dataclass(frozen=True)
@@ -94,6 +102,33 @@ def binary_heatmaps(xy_m: Tensor, geometry: MapGeometry) -> Tensor:
     out = torch.zeros((*xy_m.shape[:-1], n * n), dtype=xy_m.dtype, device=xy_m.device)
     out.scatter_(-1, flat[..., None], 1.0)
     return out.reshape(*xy_m.shape[:-1], n, n)
+
+
+def label_heatmaps(xy_m: Tensor, geometry: MapGeometry, std_cells: float) -> Tensor:
+    """PathNet's L_map labels of true positions: one-hot cells (std_cells 0, the authors') or Gaussians.
+
+    The local map's square is centred on the actor, so its origin, and a straight walker's whole future (actor
+    y = 0), lie on a boundary between two rows: a one-hot label puts it 0.1 m to one side, and the soft-argmax
+    of the labels themselves is 95 mm off the truth at 0.5 s (docs/models.md, Diagnostics). A Gaussian of 2
+    cells decodes to the position within 8 mm.
+
+    Args:
+        xy_m: (..., 2) positions in the actor frame, metres.
+        std_cells: 0 for one-hot labels, else the Gaussian's standard deviation, cells.
+
+    Returns:
+        (..., size, size) labels in [0, 1], [row = y, column = x].
+    """
+    return binary_heatmaps(xy_m, geometry) if std_cells == 0 else gaussian_heatmaps(xy_m, geometry, std_cells)
+
+
+def label_mean(geometry: MapGeometry, std_cells: float) -> float:
+    """The mean value per cell of a label away from the map's edge: 1 / S^2 one-hot, std sqrt(2 pi) / S^2 Gaussian.
+
+    (The normal density of the cell distance sums to std sqrt(2 pi) over the plane.)
+    """
+    mass = 1.0 if std_cells == 0 else std_cells * math.sqrt(2.0 * math.pi)
+    return mass / geometry.size**2
 
 
 def soft_argmax(maps: Tensor, geometry: MapGeometry, beta: float = 100.0) -> Tensor:

@@ -4,6 +4,7 @@ Everything runs in each window's actor frame (origin at the last history root, x
 in metres; `realim.models.predictor` takes forecasts back to `map`.
 """
 
+import copy
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -14,7 +15,7 @@ from realim.format.skeleton import NUM_JOINTS, ROOT
 from realim.models.config import ModelConfig, ModelKind
 from realim.models.frames import place_on_path
 from realim.models.heatmaps import MapGeometry
-from realim.models.pathnet import PathNet
+from realim.models.pathnet import PathNet, fold_batch_norm
 from realim.models.posenet import PoseNet
 from realim.models.transformer import PoseTransformer
 
@@ -120,6 +121,18 @@ class Forecaster(nn.Module):
             return Forecast(path_xy=path, path_maps=None, joints=place_on_path(relative, path, z))
         maps, path = self.pathnet(local_map, history[:, :, ROOT, :2])
         return Forecast(path_xy=path, path_maps=maps, joints=self.follow(history, path if path_xy is None else path_xy))
+
+    def for_inference(self) -> "Forecaster":
+        """A copy for prediction: eval mode, no gradients, PathNet's batch norms folded into its convolutions.
+
+        The same forecasts (to float rounding) for less time per forecast (docs/models.md, Latency); the copy's
+        state dict is not a checkpoint's layout, so train and save the original.
+        """
+        model = copy.deepcopy(self).eval().requires_grad_(False)
+        if model.pathnet is not None:
+            for block in model.pathnet.blocks():
+                fold_batch_norm(block)
+        return model
 
     def follow(self, history: Tensor, path_xy: Tensor) -> Tensor:
         """Full poses along a given path from the pose network alone (PathNet is not run).

@@ -14,9 +14,9 @@ from torch import Tensor, nn
 
 from realim.errors import ModelError
 from realim.models.config import PathNetConfig
-from realim.models.heatmaps import MapGeometry, gaussian_heatmaps, soft_argmax
+from realim.models.heatmaps import MapGeometry, gaussian_heatmaps, label_mean, soft_argmax
 
-__all__ = ["LEVELS", "PathNet", "conv_block"]
+__all__ = ["LEVELS", "PathNet", "conv_block", "fold_batch_norm"]
 
 LEVELS = 3  # pooling steps: 40 -> 20 -> 10 -> 5
 
@@ -35,6 +35,26 @@ def conv_block(in_channels: int, features: int, name: str) -> nn.Sequential:
             ]
         )
     )
+
+
+def fold_batch_norm(block: nn.Sequential) -> None:
+    """Fold each batch norm of an eval-mode `conv_block` into the convolution before it, in place.
+
+    The block then computes the same function (up to float rounding) with two fewer ops per convolution; its
+    state dict no longer matches the trained layout, so a folded block is for prediction only.
+
+    Raises:
+        ModelError: the block is in training mode (its batch norms use batch statistics).
+    """
+    if block.training:
+        msg = "fold_batch_norm: the block is training; fold only eval-mode (prediction) copies"
+        raise ModelError(msg)
+    names = list(block._modules)
+    for conv_name, norm_name in zip(names[0::3], names[1::3], strict=True):
+        conv, norm = block._modules[conv_name], block._modules[norm_name]
+        if isinstance(conv, nn.Conv2d) and isinstance(norm, nn.BatchNorm2d):
+            block._modules[conv_name] = nn.utils.fusion.fuse_conv_bn_eval(conv, norm)
+            block._modules[norm_name] = nn.Identity()
 
 
 class PathNet(nn.Module):
@@ -69,12 +89,28 @@ class PathNet(nn.Module):
         self.upconv1 = nn.ConvTranspose2d(2 * f, f, kernel_size=2, stride=2)
         self.decoder1 = conv_block(2 * f, f, "dec1")
         self.conv = nn.Conv2d(f, future, kernel_size=1)
-        if config.prior_bias and self.conv.bias is not None:  # sigmoid(bias) = 1 / S^2, the labels' mean, not 0.5
-            nn.init.constant_(self.conv.bias, -math.log(geometry.size**2 - 1.0))
+        if config.prior_bias and self.conv.bias is not None:  # sigmoid(bias) = the labels' mean, not 0.5
+            nn.init.constant_(self.conv.bias, -math.log(1.0 / label_mean(geometry, config.label_std_cells) - 1.0))
         neck = 8 * f * self.neck_cells**2
         self.fc1 = nn.Linear(neck + 2 * history, config.mlp_width)
         self.fc2 = nn.Linear(config.mlp_width, config.mlp_width)
         self.fc3 = nn.Linear(config.mlp_width, neck)
+        self.fc_refine = nn.Linear(config.mlp_width, 2 * future) if config.refine else None
+        if self.fc_refine is not None:  # starts as the plain soft-argmax
+            nn.init.zeros_(self.fc_refine.weight)
+            nn.init.zeros_(self.fc_refine.bias)
+
+    def blocks(self) -> tuple[nn.Sequential, ...]:
+        """The U-Net's convolution blocks, encoder to decoder."""
+        return (
+            self.encoder1,
+            self.encoder2,
+            self.encoder3,
+            self.bottleneck,
+            self.decoder3,
+            self.decoder2,
+            self.decoder1,
+        )
 
     def forward(self, local_map: Tensor, history_xy: Tensor) -> tuple[Tensor, Tensor]:
         """Future heatmaps and the path decoded from them.
@@ -84,7 +120,8 @@ class PathNet(nn.Module):
             history_xy: (B, H, 2) history roots in the actor frame, metres.
 
         Returns:
-            (B, F, S, S) heatmaps in (0, 1) and (B, F, 2) the path in the actor frame, metres.
+            (B, F, S, S) heatmaps in (0, 1) and (B, F, 2) the path in the actor frame, metres: the heatmaps'
+            soft-argmax, plus the regression head's offsets when `config.refine`.
         """
         b = local_map.shape[0]
         hist_maps = gaussian_heatmaps(history_xy, self.geometry, self.config.heatmap_std_cells)
@@ -95,10 +132,13 @@ class PathNet(nn.Module):
         neck = self.bottleneck(self.pool3(enc3))
         feat = torch.cat([neck.reshape(b, -1), history_xy.reshape(b, -1)], dim=1)
         feat = torch.relu(self.fc1(feat))
-        feat = torch.relu(self.fc2(feat))
-        feat = self.fc3(feat).reshape(neck.shape)
+        hidden = torch.relu(self.fc2(feat))
+        feat = self.fc3(hidden).reshape(neck.shape)
         dec3 = self.decoder3(torch.cat([self.upconv3(feat), enc3], dim=1))
         dec2 = self.decoder2(torch.cat([self.upconv2(dec3), enc2], dim=1))
         dec1 = self.decoder1(torch.cat([self.upconv1(dec2), enc1], dim=1))
         maps = torch.sigmoid(self.conv(dec1))  # (B, F, S, S): frame k is channel k, as intended
-        return maps, soft_argmax(maps, self.geometry, self.config.softargmax_beta)
+        path = soft_argmax(maps, self.geometry, self.config.softargmax_beta)
+        if self.fc_refine is not None:
+            path = path + self.fc_refine(hidden).reshape(b, self.future, 2)
+        return maps, path

@@ -54,10 +54,20 @@ class PoseNet(nn.Module):
         relative = root_relative(history)
         feat = torch.cat([self.pose_enc(relative.reshape(b, h, -1)), self.traj_enc(history[:, :, ROOT, :2])], dim=-1)
         state = self.in_gru(feat)[1][0]
-        pose = relative[:, -1].reshape(b, -1)
-        out = []
+        # out_enc(cat[pose, path point]) split by its input columns: the path's share of every step in one
+        # product, and the previous pose's (pose = out_mlp(state)) composed with out_mlp into one map from the
+        # state, so a step is one product and the GRU cell (the same function, fewer small ops; docs/models.md).
+        n_pose = 3 * self.joints
+        w_pose, w_path = self.out_enc.weight[:, :n_pose], self.out_enc.weight[:, n_pose:]
+        path_in = torch.nn.functional.linear(path_xy, w_path, self.out_enc.bias)  # (B, F, gru_width)
+        w_state = w_pose @ self.out_mlp.weight
+        b_state = torch.nn.functional.linear(self.out_mlp.bias, w_pose)
+        x = torch.nn.functional.linear(relative[:, -1].reshape(b, -1), w_pose) + path_in[:, 0]
+        states = []
         for k in range(path_xy.shape[1]):
-            state = self.out_gru(self.out_enc(torch.cat([pose, path_xy[:, k]], dim=-1)), state)
-            pose = self.out_mlp(state)
-            out.append(pose)
-        return torch.stack(out, dim=1).reshape(b, -1, self.joints, 3), path_xy
+            state = self.out_gru(x, state)
+            states.append(state)
+            if k + 1 < path_xy.shape[1]:
+                x = torch.addmm(path_in[:, k + 1] + b_state, state, w_state.T)
+        poses = self.out_mlp(torch.stack(states, dim=1))  # (B, F, 3 J), every step's pose in one product
+        return poses.reshape(b, -1, self.joints, 3), path_xy

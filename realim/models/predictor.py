@@ -100,7 +100,7 @@ def predict_checkpoint(
     ckpt = load_checkpoint(checkpoint)
     variant = map_variant or ckpt.config.map_variant
     ds = WindowDataset(dataset, split, set_name, input_protocol(protocol, ckpt), map_variant=variant)
-    model = build_model(ckpt)
+    model = build_model(ckpt).for_inference()
     joints = np.empty((len(ds), protocol.future, ckpt.spec.joints, 3), dtype=np.float32)
     for start in tqdm(range(0, len(ds), batch_size), disable=not progress, unit="batch", desc=ckpt.method):
         idx = np.arange(start, min(start + batch_size, len(ds)))

@@ -6,6 +6,7 @@ this is the paper's "PathNet, then PoseNet" with both stages interleaved. Valida
 split's val set with predicted paths, as prediction does. Every epoch ends with an atomic checkpoint write.
 """
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -23,11 +24,11 @@ from realim.benchmark.protocol import Protocol
 from realim.benchmark.windows import to_actor
 from realim.errors import ModelError
 from realim.format.dataset import DatasetReader, open_dataset
-from realim.format.skeleton import ROOT
+from realim.format.skeleton import ROOT, Joint
 from realim.io import refuse_existing
 from realim.models.checkpoint import Checkpoint, data_record, load_checkpoint, protocol_record, save_checkpoint
 from realim.models.config import LossWeights, ModelConfig, ModelKind, TrainConfig
-from realim.models.heatmaps import binary_heatmaps
+from realim.models.heatmaps import label_heatmaps
 from realim.models.losses import (
     collision_loss,
     final_position_loss,
@@ -38,9 +39,24 @@ from realim.models.losses import (
 )
 from realim.models.network import Forecaster, InputSpec
 
-__all__ = ["EVAL_BATCH", "TrainRequest", "WindowTensors", "evaluate", "loss_terms", "resolve_device", "train_model"]
+__all__ = [
+    "EVAL_BATCH",
+    "MIRROR_JOINTS",
+    "TrainRequest",
+    "WindowTensors",
+    "augment",
+    "evaluate",
+    "loss_terms",
+    "resolve_device",
+    "train_model",
+]
 
 EVAL_BATCH = 512
+# The joint each joint becomes in a mirror image (left and right swap).
+MIRROR_JOINTS = tuple(
+    Joint[j.name.replace("LEFT_", "RIGHT_") if "LEFT_" in j.name else j.name.replace("RIGHT_", "LEFT_")].value
+    for j in Joint
+)
 
 
 @dataclass(frozen=True)
@@ -91,11 +107,67 @@ def loss_terms(
         terms["traj"] = trajectory_loss(path, true_xy)
         terms["final"] = final_position_loss(path, true_xy)
         if weights.map > 0:
-            terms["map"] = heatmap_loss(maps, binary_heatmaps(true_xy, model.spec.geometry), weights.bce_scale)
+            labels = label_heatmaps(true_xy, model.spec.geometry, model.pathnet.config.label_std_cells)
+            terms["map"] = heatmap_loss(maps, labels, weights.bce_scale)
         if weights.collision > 0:
             terms["collision"] = collision_loss(maps, batch.local_map)
     terms["pose"] = pose_loss(joints, batch.future)
     return terms
+
+
+def augment(batch: WindowTensors, train: TrainConfig, generator: torch.Generator) -> WindowTensors:
+    """The batch's windows mirrored and rotated at random in the actor frame, map and joints together.
+
+    Mirror (half the windows when `train.mirror`): actor y -> -y, left and right joints swapped, the map's rows
+    reversed (its square is symmetric about y = 0, so this is exact). Rotation (uniform in +-`train.rotate_deg`)
+    about the actor's origin (the last history root); the map is resampled at its cells' centres (nearest cell;
+    beyond its edge, the edge's value).
+
+    Args:
+        batch: windows in their actor frames.
+        generator: the draws (kept in the training state, so a resumed run draws the same).
+
+    Returns:
+        New tensors; `batch` is not changed.
+    """
+    history, future, local_map = batch.history, batch.future, batch.local_map
+    n, device = len(batch), history.device
+    if train.mirror:
+        flip = torch.rand(n, generator=generator) < 0.5
+        flip_d = flip.to(device)
+        sign = torch.where(flip_d, -1.0, 1.0).to(history.dtype)
+        swap = torch.tensor(MIRROR_JOINTS, device=device)
+
+        def mirror(joints: Tensor) -> Tensor:
+            out = torch.where(flip_d[:, None, None, None], joints[:, :, swap], joints).clone()
+            out[..., 1] *= sign[:, None, None]
+            return out
+
+        history, future = mirror(history), mirror(future)
+        local_map = torch.where(flip_d[:, None, None], local_map.flip(-2), local_map)
+    if train.rotate_deg > 0:
+        angle = (2.0 * torch.rand(n, generator=generator) - 1.0) * math.radians(train.rotate_deg)
+        c, s = torch.cos(angle).to(device), torch.sin(angle).to(device)
+        rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2).to(history.dtype)  # (N, 2, 2)
+
+        def rotate(joints: Tensor) -> Tensor:
+            xy = torch.einsum("nij,ntkj->ntki", rot, joints[..., :2])
+            return torch.cat([xy, joints[..., 2:]], dim=-1)
+
+        history, future = rotate(history), rotate(future)
+        size = local_map.shape[-1]
+        centres = (torch.arange(size, device=device, dtype=history.dtype) + 0.5) * (2.0 / size) - 1.0
+        gy, gx = torch.meshgrid(centres, centres, indexing="ij")  # normalised cell centres, [row = y, column = x]
+        cells = torch.stack([gx, gy], dim=-1).reshape(1, -1, 2)
+        source = torch.einsum("nji,npj->npi", rot, cells.expand(n, -1, -1))  # R^T: where each cell comes from
+        local_map = torch.nn.functional.grid_sample(
+            local_map[:, None],
+            source.reshape(n, size, size, 2),
+            mode="nearest",
+            padding_mode="border",
+            align_corners=False,
+        )[:, 0]
+    return WindowTensors(history, future, local_map)
 
 
 @torch.no_grad()
@@ -240,22 +312,29 @@ class _Optimisation:
         self.optimizer = torch.optim.Adam(groups)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, train.lr_step_epochs, gamma=train.lr_gamma)
         self.shuffle = torch.Generator().manual_seed(train.seed)
+        self.augment = torch.Generator().manual_seed(train.seed + 1)
+        self.best: dict[str, Tensor] | None = None  # weights of the best validation epoch, with early stopping
 
     def state(self) -> dict[str, Any]:
-        """What resuming needs, dropout's global random state included."""
+        """What resuming needs, dropout's global random state and the best epoch's weights included."""
         return {
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "shuffle_rng": self.shuffle.get_state(),
+            "augment_rng": self.augment.get_state(),
             "torch_rng": torch.get_rng_state(),
+            "best_weights": self.best,
         }
 
     def restore(self, state: dict[str, Any]) -> None:
-        """Inverse of `state`."""
+        """Inverse of `state` (checkpoints from before augmentation and early stopping lack their entries)."""
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
         self.shuffle.set_state(state["shuffle_rng"])
+        if "augment_rng" in state:
+            self.augment.set_state(state["augment_rng"])
         torch.set_rng_state(state["torch_rng"])
+        self.best = state.get("best_weights")
 
 
 def _train_epoch(
@@ -279,6 +358,8 @@ def _train_epoch(
     total, sums = 0.0, dict[str, float]()
     for b in range(per_epoch):
         batch = train.take(order[b * bs : (b + 1) * bs], device)
+        if config.train.mirror or config.train.rotate_deg > 0:
+            batch = augment(batch, config.train, opt.augment)
         terms = loss_terms(model, batch, config.loss, train_pathnet=train_pathnet)
         loss = weighted_sum(terms, config.loss)
         opt.optimizer.zero_grad(set_to_none=True)
@@ -291,6 +372,38 @@ def _train_epoch(
         bar.set_postfix(epoch=label, loss=f"{total / (b + 1):.4g}", refresh=False)
     opt.scheduler.step()
     return {"train_loss": total / per_epoch, "train_terms": {k: v / per_epoch for k, v in sums.items()}}
+
+
+def _early_stop(
+    log: list[dict[str, Any]], patience: int, opt: _Optimisation, weights: dict[str, Tensor], *, two_networks: bool
+) -> bool:
+    """Keep the best epochs' weights in `opt.best`; True when the last improvement is `patience` epochs back.
+
+    With PathNet and a pose network (no gradient crosses between them), PathNet's weights are taken from the
+    epoch of the lowest validation path error and the pose network's from that of the lowest pose error; TR
+    alone is taken from the epoch of its lowest path error.
+
+    Args:
+        log: the epochs' records, the one just trained last (its best epochs are added to it).
+        patience: epochs without improvement that stop the run (0: never stop, keep nothing).
+        weights: the state dict of the epoch just trained.
+        two_networks: the model has a PathNet and a pose network, each selected on its own figure.
+    """
+    if patience == 0:
+        return False
+    if opt.best is None:
+        opt.best = dict(weights)
+    rules = (("val_path_mm", True), ("val_pose_mm", False)) if two_networks else (("val_path_mm", None),)
+    improved = 0
+    for key, of_pathnet in rules:
+        best = min(log, key=lambda r: float(r[key]))
+        if best is log[-1]:
+            opt.best.update(
+                {k: v for k, v in weights.items() if of_pathnet is None or k.startswith("pathnet.") == of_pathnet}
+            )
+        log[-1][f"best_epoch_{key}"] = best["epoch"]
+        improved = max(improved, int(best["epoch"]))
+    return int(log[-1]["epoch"]) - improved >= patience
 
 
 def train_model(
@@ -370,7 +483,12 @@ def train_model(
                 )
             record["seconds"] = round(time.perf_counter() - t0, 3)
             log.append(record)
-            weights = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+            weights = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+            patience = config.train.patience if val is not None else 0
+            stop = _early_stop(log, patience, opt, weights, two_networks=model.pathnet is not None)
+            final = epoch == epochs or stop
+            if final and opt.best is not None:
+                weights = opt.best
             ckpt = Checkpoint(
                 kind=kind,
                 config=config,
@@ -380,12 +498,14 @@ def train_model(
                 epoch=epoch,
                 log=tuple(log),
                 weights=weights,
-                training=None if epoch == epochs else opt.state(),
+                training=None if final else opt.state(),
                 frozen=frozen,
             )
             save_checkpoint(request.out, ckpt)
             if on_epoch is not None:
                 on_epoch(ckpt)
+            if stop:
+                break
     if ckpt is None:  # unreachable: a new run has epochs >= 1 and a resumable one has epochs left
         msg = f"{request.out}: no epoch to train"
         raise ModelError(msg)

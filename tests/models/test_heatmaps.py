@@ -7,7 +7,15 @@ import torch
 from realim.benchmark.localmap import cell_centers_actor
 from realim.benchmark.protocol import load_protocol
 from realim.errors import ModelError
-from realim.models.heatmaps import MapGeometry, binary_heatmaps, cell_coordinates, gaussian_heatmaps, soft_argmax
+from realim.models.heatmaps import (
+    MapGeometry,
+    binary_heatmaps,
+    cell_coordinates,
+    gaussian_heatmaps,
+    label_heatmaps,
+    label_mean,
+    soft_argmax,
+)
 
 SPEC = load_protocol("realim-v1").local_map
 GEO = MapGeometry.of(SPEC)
@@ -64,3 +72,24 @@ def test_heatmap_layout_matches_the_local_map_rows_and_columns() -> None:
     xy = torch.from_numpy(centres[row, col][None]).float()
     peak = np.unravel_index(int(gaussian_heatmaps(xy, GEO)[0].argmax()), (40, 40))
     assert tuple(int(i) for i in peak) == (row, col)
+
+
+def test_labels_of_a_straight_walk_decode_to_the_walk_itself() -> None:
+    """Regression: the actor's origin, and a straight walker's future (y = 0), lie on a boundary between two
+    rows of the map centred on the actor; one-hot labels put every such position 0.1 m to one side, so a
+    PathNet that reproduced its labels exactly was still about 0.1 m off. Gaussian labels decode to the walk."""
+    x = torch.arange(1, 16) * 0.23  # 1.15 m/s at 5 Hz, along the heading
+    walk = torch.stack([x, torch.zeros_like(x)], dim=-1)[None]  # (1, 15, 2)
+    onehot = soft_argmax(label_heatmaps(walk, GEO, std_cells=0.0), GEO, beta=100.0)
+    gaussian = soft_argmax(label_heatmaps(walk, GEO, std_cells=2.0), GEO, beta=100.0)
+    onehot_mm = 1000 * (onehot - walk).norm(dim=-1)
+    gaussian_mm = 1000 * (gaussian - walk).norm(dim=-1)
+    assert float(onehot_mm.min()) >= 99.0  # at least the half cell across, whatever x is
+    assert float(gaussian_mm.max()) < 10.0
+    assert torch.equal(label_heatmaps(walk, GEO, std_cells=0.0), binary_heatmaps(walk, GEO))
+
+
+def test_label_mean_is_the_labels_mean_value_per_cell() -> None:
+    xy = torch.tensor([[0.3, -0.5]])  # well inside the map: nothing clipped
+    for std in (0.0, 2.0):
+        assert float(label_heatmaps(xy, GEO, std).mean()) == pytest.approx(label_mean(GEO, std), rel=1e-3)

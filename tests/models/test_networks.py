@@ -10,6 +10,8 @@ from realim.models.config import ModelKind, load_config
 from realim.models.frames import place_on_path, root_relative
 from realim.models.heatmaps import MapGeometry, soft_argmax
 from realim.models.network import Forecaster, InputSpec, count_parameters
+from realim.models.pathnet import fold_batch_norm
+from realim.models.posenet import PoseNet
 
 V1 = InputSpec.of(load_protocol("realim-v1"))
 
@@ -91,3 +93,56 @@ def test_root_relative_and_place_on_path_are_inverse_on_the_root() -> None:
     placed = place_on_path(rel, joints[:, :, ROOT, :2], joints[:, -1, ROOT, 2])
     assert torch.allclose(placed[:, :, ROOT, :2], joints[:, :, ROOT, :2])
     assert torch.allclose(placed[:, :, ROOT, 2], joints[:, -1:, ROOT, 2].expand(1, 4))
+
+
+@torch.no_grad()
+def test_posenet_decoder_is_the_authors_step_by_step_loop() -> None:
+    """The decoder's composed products compute the authors' loop: out_enc(cat[pose, path point]), GRU cell,
+    out_mlp, one step after another (written out here independently)."""
+    torch.manual_seed(2)
+    net = Forecaster(ModelKind.PATHNET_GRU, load_config("compact"), V1).eval().posenet
+    assert isinstance(net, PoseNet)
+    history, path = torch.randn(3, 15, 18, 3) * 0.3, torch.randn(3, 15, 2)
+    relative = root_relative(history)
+    feat = torch.cat([net.pose_enc(relative.reshape(3, 15, -1)), net.traj_enc(history[:, :, ROOT, :2])], dim=-1)
+    state, pose, expected = net.in_gru(feat)[1][0], relative[:, -1].reshape(3, -1), []
+    for k in range(15):
+        state = net.out_gru(net.out_enc(torch.cat([pose, path[:, k]], dim=-1)), state)
+        pose = net.out_mlp(state)
+        expected.append(pose)
+    got, _ = net(history, path)
+    assert torch.allclose(got, torch.stack(expected, dim=1).reshape(3, 15, 18, 3), atol=1e-5)
+
+
+@torch.no_grad()
+def test_the_inference_copy_forecasts_the_same_and_leaves_the_model_trainable() -> None:
+    torch.manual_seed(3)
+    model = Forecaster(ModelKind.PATHNET_GRU, load_config("compact"), V1)
+    history, local_map = torch.randn(4, 15, 18, 3) * 0.3, torch.rand(4, 40, 40) * 3
+    model.train()
+    model(history, local_map)  # batch-norm running statistics away from their initial values
+    model.eval()
+    fast = model.for_inference()
+    a, b = model(history, local_map), fast(history, local_map)
+    assert torch.allclose(a.path_maps, b.path_maps, atol=1e-5) and torch.allclose(a.joints, b.joints, atol=1e-5)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fast.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # the original is untouched
+    assert model.pathnet is not None
+    with pytest.raises(ModelError, match="fold only eval-mode"):
+        fold_batch_norm(model.pathnet.encoder1.train())
+
+
+@torch.no_grad()
+def test_the_refinement_head_starts_at_the_soft_argmax_and_reaches_past_the_map() -> None:
+    config = load_config("compact")
+    config = replace(config, pathnet=replace(config.pathnet, refine=True))
+    model = Forecaster(ModelKind.PATHNET_GRU, config, V1).eval()
+    history, local_map = torch.randn(2, 15, 18, 3) * 0.3, torch.zeros(2, 40, 40)
+    out = model(history, local_map)
+    assert out.path_maps is not None
+    assert torch.allclose(out.path_xy, soft_argmax(out.path_maps, V1.geometry), atol=1e-6)  # zero offsets at start
+    assert model.pathnet is not None and model.pathnet.fc_refine is not None
+    model.pathnet.fc_refine.bias.fill_(5.0)  # 5 m: the soft-argmax alone never leaves the map's +-3.9 m
+    assert float(model(history, local_map).path_xy.min()) > 1.0
+    count = count_parameters(Forecaster(ModelKind.PATHNET_GRU, load_config("compact"), V1))
+    assert count_parameters(model) == count + 128 * 30 + 30  # one linear layer: width 128 -> 15 frames x (x, y)

@@ -1,5 +1,7 @@
+import math
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -9,12 +11,22 @@ from realim.benchmark.inputs import WindowDataset
 from realim.benchmark.protocol import load_protocol
 from realim.errors import ModelError, OutputExistsError
 from realim.format.dataset import open_dataset
+from realim.format.skeleton import ROOT, Joint
 from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint
 from realim.models.config import ModelConfig, ModelKind, PoseNetConfig, TransformerConfig, load_config
 from realim.models.losses import weighted_sum
 from realim.models.network import Forecaster, InputSpec
 from realim.models.predictor import forecast
-from realim.models.training import TrainRequest, WindowTensors, loss_terms, train_model
+from realim.models.training import (
+    MIRROR_JOINTS,
+    TrainRequest,
+    WindowTensors,
+    _early_stop,
+    _Optimisation,
+    augment,
+    loss_terms,
+    train_model,
+)
 
 V1 = load_protocol("realim-v1")
 
@@ -138,3 +150,66 @@ def test_broken_checkpoints_fail_in_one_line(tmp_path: Path) -> None:
         load_checkpoint(tmp_path / "pickled.pt")
     with pytest.raises(ModelError, match="checkpoint file is missing"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def _blob_windows(n: int) -> WindowTensors:
+    """n windows: the first history root at actor (1, 0, 0.9), random other joints, one 3 x 3-cell obstacle
+    covering x in [1.8, 2.4), y in [0.8, 1.4) (centre (2.1, 1.1)) on an otherwise free map."""
+    gen = torch.Generator().manual_seed(4)
+    history = torch.randn(n, 15, 18, 3, generator=gen)
+    history[:, 0, ROOT] = torch.tensor([1.0, 0.0, 0.9])
+    local_map = torch.zeros(n, 40, 40)
+    local_map[:, 24:27, 29:32] = 3.0  # rows = (y + 4) / 0.2, columns = (x + 4) / 0.2
+    return WindowTensors(history, torch.randn(n, 15, 18, 3, generator=gen), local_map)
+
+
+def test_mirror_augmentation_flips_map_and_joints_together_and_twice_is_identity() -> None:
+    batch = _blob_windows(64)
+    train = replace(load_config("compact").train, mirror=True)
+    out = augment(batch, train, torch.Generator().manual_seed(0))
+    flipped = out.local_map[:, 15, 29] > 0  # the blob's row 24 -> 39 - 24
+    assert 10 < int(flipped.sum()) < 54  # about half
+    swap = list(MIRROR_JOINTS)
+    assert swap[Joint.LEFT_HIP] == Joint.RIGHT_HIP and swap[ROOT] == ROOT
+    expected = batch.history[flipped][:, :, swap] * torch.tensor([1.0, -1.0, 1.0])
+    assert torch.equal(out.history[flipped], expected)
+    assert torch.equal(out.history[~flipped], batch.history[~flipped])
+    assert torch.equal(out.local_map[flipped], batch.local_map[flipped].flip(-2))
+    again = augment(out, train, torch.Generator().manual_seed(0))  # the same draws flip the same windows back
+    assert torch.equal(again.history, batch.history) and torch.equal(again.future, batch.future)
+    assert torch.equal(again.local_map, batch.local_map)
+
+
+def test_rotation_augmentation_turns_the_map_with_the_joints() -> None:
+    batch = _blob_windows(32)
+    train = replace(load_config("compact").train, rotate_deg=90.0)
+    out = augment(batch, train, torch.Generator().manual_seed(1))
+    first = out.history[:, 0, ROOT]
+    angle = torch.atan2(first[:, 1], first[:, 0])  # where (1, 0) went
+    assert float(angle.abs().max()) <= math.pi / 2 + 1e-6 and float(angle.abs().max()) > 0.5
+    assert torch.allclose(first[:, 2], torch.full((32,), 0.9)) and torch.allclose(
+        first[:, :2].norm(dim=-1), torch.ones(32)
+    )
+    centres = (torch.arange(40) + 0.5) * 0.2 - 4.0
+    weight = out.local_map / out.local_map.sum((-1, -2), keepdim=True)
+    blob = torch.stack([(weight.sum(-2) * centres).sum(-1), (weight.sum(-1) * centres).sum(-1)], dim=-1)
+    c, s = torch.cos(angle), torch.sin(angle)
+    expected = torch.stack([2.1 * c - 1.1 * s, 2.1 * s + 1.1 * c], dim=-1)  # the blob's centre turned as (1, 0)
+    assert float((blob - expected).norm(dim=-1).max()) < 0.1
+
+
+def test_early_stopping_keeps_each_networks_best_epoch_and_stops_after_patience() -> None:
+    config = short()
+    model = Forecaster(ModelKind.PATHNET_GRU, config, InputSpec.of(V1))
+    opt = _Optimisation(model, config.train, train_pathnet=True)
+    log: list[dict[str, Any]] = []
+    stops = []
+    for epoch, (path_mm, pose_mm) in enumerate([(5.0, 2.0), (3.0, 3.0), (4.0, 1.0), (4.0, 2.0), (4.0, 2.0)], 1):
+        log.append({"epoch": epoch, "val_path_mm": path_mm, "val_pose_mm": pose_mm})
+        weights = {k: torch.full_like(v, epoch, dtype=torch.float32) for k, v in model.state_dict().items()}
+        stops.append(_early_stop(log, 2, opt, weights, two_networks=True))
+    assert stops == [False, False, False, False, True]  # the last improvement (pose) was epoch 3
+    assert opt.best is not None
+    assert all(float(v.flatten()[0]) == (2 if k.startswith("pathnet.") else 3) for k, v in opt.best.items())
+    assert log[-1]["best_epoch_val_path_mm"] == 2 and log[-1]["best_epoch_val_pose_mm"] == 3
+    assert not _early_stop(log, 0, opt, weights, two_networks=True)  # patience 0: never
