@@ -55,7 +55,8 @@ def batch_client(scheduler: str | None, workers: int) -> Iterator[Client]:
     own threads) and are stopped when the block ends, before the caller cleans up after an error.
 
     Raises:
-        ConvertError: no scheduler answers at `scheduler`.
+        ConvertError: `scheduler` is no address or no scheduler answers there, or one of its workers lacks
+            realim or runs another version of it.
     """
     if scheduler is None:
         with _sigint_ignored():

@@ -367,3 +367,16 @@ def test_a_bad_scheduler_address_is_one_line(
         result.stderr,
     )
     _no_leftovers(tmp_path, set())
+
+
+def test_workers_of_another_realim_version_are_refused(
+    cluster: LocalCluster, recordings_yaml: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(cluster_module, "__version__", "9.9.9")  # this client, as if upgraded
+    result = _invoke("convert-batch", recordings_yaml, "-o", tmp_path / "lab", "--scheduler", cluster.scheduler_address)
+    assert result.exit_code == 2
+    assert re.fullmatch(
+        r"realim: error: Dask worker tcp://\S+ runs realim \S+, this client 9.9.9; install one version everywhere\n",
+        result.stderr,
+    )
+    _no_leftovers(tmp_path, set())
