@@ -28,13 +28,16 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from sqlalchemy import func, select
+
 from realim.benchmark.prediction import Prediction, write_prediction
 from realim.benchmark.protocol import load_protocol
 from realim.format.dataset import open_dataset
 from realim.leaderboard.admin import add_team, cancel_submission, phase_by_name
 from realim.leaderboard.config import Limits, PhaseConfig, site_config
+from realim.leaderboard.db import Database
 from realim.leaderboard.intake import accept
-from realim.leaderboard.models import Phase, State, Submission
+from realim.leaderboard.models import Phase, State, Submission, Worker
 from realim.leaderboard.scoring import Scorer
 from realim.leaderboard.site import Site, init_site
 from realim.leaderboard.store import Store
@@ -68,13 +71,22 @@ def _submit(site: Site, phase: Phase, team_id: int, path: Path) -> int:
         db.dispose()
 
 
+def _wait_workers(db: Database, count: int) -> None:
+    """Wait until `count` workers have registered (each then polls the queue at once)."""
+    while True:
+        with db.session() as session:
+            if session.scalar(select(func.count()).select_from(Worker)) == count:
+                return
+        time.sleep(0.05)
+
+
 def _kill_to_scored(site: Site, phase: Phase, team_id: int, files: list[Path]) -> list[float]:
     """Seconds from the SIGKILL of the worker scoring each file to the result written by the other worker."""
     workers = {p.pid: p for p in (_worker(site), _worker(site))}
     db = site.database()
     times = []
     try:
-        time.sleep(3.0)  # both workers started and polling
+        _wait_workers(db, 2)
         for path in files:
             sid = _submit(site, phase, team_id, path)
             while True:
@@ -97,7 +109,7 @@ def _kill_to_scored(site: Site, phase: Phase, team_id: int, files: list[Path]) -
             assert state == State.SCORED.value, state
             fresh = _worker(site)
             workers[fresh.pid] = fresh
-            time.sleep(3.0)  # the replacement is polling before the next kill
+            _wait_workers(db, 2 + len(times))  # the dead workers' rows stay: they could not remove them
     finally:
         for proc in workers.values():
             with contextlib.suppress(ProcessLookupError):

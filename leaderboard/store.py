@@ -21,7 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Final
 
-__all__ = ["CHUNK", "SHA256_HEX", "STALE_NEW_S", "Damaged", "Incoming", "Store", "TooLarge", "file_sha256"]
+from realim.io import sha256_file
+
+__all__ = ["CHUNK", "SHA256_HEX", "STALE_NEW_S", "Damaged", "Incoming", "Store", "TooLarge"]
 
 CHUNK: Final = 1 << 20
 SHA256_HEX: Final = frozenset("0123456789abcdef")
@@ -43,15 +45,6 @@ class Incoming:
     path: Path
     size_bytes: int
     sha256: str
-
-
-def file_sha256(path: Path) -> str:
-    """The sha256 of a file's bytes, read in 1 MiB blocks (lower-case hex)."""
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        while block := f.read(CHUNK):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _try_lock(f: BinaryIO) -> bool:
@@ -114,7 +107,7 @@ class Store:
             Damaged: its bytes hash to another sha256.
         """
         path = self.path_of(sha256)
-        found = file_sha256(path)
+        found = sha256_file(path)
         if found != sha256:
             msg = (f"stored file {sha256} is damaged: its bytes now hash to {found[:12]}...; restore it from a "
                    "backup (or have its team upload it again), then re-score the phase")  # fmt: skip
@@ -169,7 +162,7 @@ class Store:
     def intact(self, sha256: str) -> bool:
         """Whether a regular file whose bytes hash to `sha256` is stored (never opens a FIFO or a device)."""
         path = self.path_of(sha256)
-        return path.is_file() and file_sha256(path) == sha256
+        return path.is_file() and sha256_file(path) == sha256
 
     def keep(self, incoming: Incoming) -> tuple[Path, bool]:
         """Move a received file to its place; returns the path and whether it is new (False: stored already).

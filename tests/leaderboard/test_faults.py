@@ -31,7 +31,14 @@ from realim.benchmark.protocol import load_protocol
 from realim.format.dataset import open_dataset
 from realim.io import save_json
 from realim.leaderboard.admin import add_team, add_token, overview, phase_by_name
-from realim.leaderboard.config import Limits, PhaseConfig, site_config
+from realim.leaderboard.config import (
+    DEFAULT_SCORE_TIMEOUT_S,
+    Limits,
+    PhaseConfig,
+    SiteError,
+    load_site_config,
+    site_config,
+)
 from realim.leaderboard.db import Database, DatabaseBusyError, upgrade
 from realim.leaderboard.intake import accept
 from realim.leaderboard.limits import quota
@@ -390,7 +397,7 @@ def test_a_hanging_and_a_crashing_score_are_ended_retried_marked_error_and_the_q
         history = fs.events(sid)
         assert [s for s, _, _ in history] == ["queued", "running", "queued", "running", "error"]
         assert history[2][1].startswith("attempt 1 of 2: ") and words in history[2][1]
-    assert fs.sub(good).id > max(hang, crash)  # queued behind both, scored all the same
+    assert fs.sub(good).updated_at > max(fs.sub(hang).updated_at, fs.sub(crash).updated_at)  # scored after both ended
 
 
 def test_a_scoring_process_that_dies_is_replaced_and_the_job_scored_on_its_retry(
@@ -529,3 +536,16 @@ def test_a_store_sweeps_only_the_uploads_of_dead_processes(tmp_path: Path) -> No
         assert again.swept == 2
         assert sorted(p.name for p in store.incoming.iterdir()) == sorted([live_upload.path.name, fresh.name])
         assert stat.S_ISREG(live_upload.path.stat().st_mode)
+
+
+def test_the_scoring_time_limit_is_read_from_site_yaml_and_checked(tmp_path: Path) -> None:
+    path = tmp_path / "site.yaml"
+    path.write_text(f"dataset: {tmp_path}\nscore_timeout_s: 90\n")
+    assert load_site_config(path).score_timeout_s == 90.0
+    assert site_config(tmp_path).score_timeout_s == DEFAULT_SCORE_TIMEOUT_S == 600.0
+    path.write_text(f"dataset: {tmp_path}\nscore_timeout_s: 0.5\n")
+    with pytest.raises(SiteError, match=r"site\.yaml: score_timeout_s must be >= 1 s, got 0\.5$"):
+        load_site_config(path)
+    path.write_text(f"dataset: {tmp_path}\nscore_timeout_s: soon\n")
+    with pytest.raises(SiteError, match=r"site\.yaml\.score_timeout_s: expected"):
+        load_site_config(path)
