@@ -143,11 +143,13 @@ def sample_depth(
         (K, (2r + 1)^2) float32 depths, metres, 0 where invalid or off the image.
 
     Raises:
-        ConvertError: an encoding realim does not read.
+        ConvertError: an encoding realim does not read (found at the first frame with a keypoint to sample).
     """
-    img, unit, png = _decode(msg, msgtype)
     rows, cols, inside = window_pixels(uv, valid, radius_px, shape)
     values = np.zeros(rows.shape, dtype=np.float32)
+    if not inside.any():  # no confident keypoint on the image: nothing to decode
+        return values.reshape(len(uv), -1)
+    img, unit, png = _decode(msg, msgtype)
     if png is not None:
         picked = png16_pixels(png, rows[inside], cols[inside])
         if picked is None:
