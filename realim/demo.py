@@ -47,14 +47,14 @@ class DemoConfig:
     Attributes:
         dataset: the canonical dataset (the default is the one the shipped weights were trained on).
         raw: the raw recording that is converted and checked against its truth.
-        recorder: how that recording is made (rig, containers, faults, detector noise).
+        recorder: how that recording is made (rig, containers, faults, detector noise, rendering processes).
         baselines: numpy baselines scored beside the reference model.
         reference: also forecast with the shipped PathNet+GRU weights (needs torch, the `models` extra).
     """
 
     dataset: SynthConfig = field(default_factory=SynthConfig)
     raw: SynthConfig = field(default_factory=lambda: SynthConfig(buildings=1, sequences_per_building=1, minutes=0.5))
-    recorder: RawConfig = field(default_factory=RawConfig)
+    recorder: RawConfig = field(default_factory=lambda: RawConfig(workers=2))  # two processes render: 2 cores
     baselines: tuple[str, ...] = ("cv", "kalman")
     reference: bool = True
 
