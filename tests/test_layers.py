@@ -47,8 +47,9 @@ ALLOWED = {
     # the task score: reads prediction files and sequences, the rig profile for the robot; never the simulator
     "followahead": {BASE, "format", "raw", "benchmark", "followahead"},
     "figures": {BASE, "format", "benchmark", "figures"},
-    # importers and exporters of foreign data: the authors' npz needs windows, actor frames and local maps
-    "interop": {BASE, "format", "raw", "benchmark", "interop"},
+    # importers and exporters of foreign data: the authors' npz needs windows, actor frames and local maps;
+    # GTA-IM's cloud and map are the converters' own (converters.environment)
+    "interop": {BASE, "format", "raw", "converters", "benchmark", "interop"},
     # the follow-ahead board: the worker scores every file on the task too
     "leaderboard": {BASE, "format", "benchmark", "models", "followahead", "leaderboard"},
 }

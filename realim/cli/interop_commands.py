@@ -128,4 +128,38 @@ def tracks_command(
     )
 
 
+@import_group.command("gta-im")
+@click.argument("folders", nargs=-1, required=True, type=existing_path)
+@click.option("-o", "--out", type=new_path, required=True, help="Dataset folder to write (never overwritten).")
+@click.option("--rate", type=_POSITIVE, default=30.0, show_default=True, help="Frame rate of the sequences, Hz.")
+@click.option(
+    "--frame-step",
+    type=click.IntRange(1),
+    default=10,
+    show_default=True,
+    help="Fuse every n-th depth frame into the cloud.",
+)
+@click.option("--max-depth", type=_POSITIVE, default=10.0, show_default=True, help="Farthest depth fused, metres.")
+@click.option("--voxel", type=_POSITIVE, default=0.05, show_default=True, help="Voxel edge of the cloud, metres.")
+@click.option("--cell", type=_POSITIVE, default=0.1, show_default=True, help="Occupancy map cell, metres.")
+def gta_im_command(
+    folders: tuple[Path, ...], out: Path, rate: float, frame_step: int, max_depth: float, voxel: float, cell: float
+) -> None:  # fmt: skip
+    """GTA-IM sequence folders (info_frames.npz, info_frames.pickle, NNNNN.jpg/.png/_id.png) as a dataset of
+    robot-less sequences: joints, the cloud fused from the depth frames without the person, the map from it.
+
+    \b
+    Example:
+        realim import gta-im GTA-IM/r001/2020-06-04-23-08-16 -o gta
+    """
+    from realim.interop.gta_im import GtaImportParams, import_gta_im
+
+    params = GtaImportParams(rate_hz=rate, frame_step=frame_step, max_depth_m=max_depth, voxel_m=voxel, cell_m=cell)
+    report = import_gta_im(list(folders), out, params, progress=True)
+    click.echo(
+        f"{report.path}: {report.sequences} sequence(s), {report.frames} frames, "
+        f"{report.depth_frames} depth frames fused"
+    )
+
+
 COMMANDS = (import_group, export_group)

@@ -1,0 +1,277 @@
+"""GTA-IM in: a Sim-IM walk rendered by the simulator's ray caster into GTA-IM's released layout, then imported.
+
+The writer's output is checked against the released layout with formulas written out here from GTA-IM's own
+tools (gen_npz.py, gta_utils.read_depthmap / generate_id_map), not with the module's decoders; the import is
+checked against the simulator's truth: joints, the building's mesh, the truth occupancy grid.
+"""
+
+import pickle
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from realim.cli import cli
+from realim.format.camera import PinholeCamera
+from realim.format.dataset import open_dataset
+from realim.format.maps import FREE, OCCUPIED
+from realim.format.skeleton import ROOT, Joint
+from realim.interop.gta_im import (
+    GTA_TO_REALIM,
+    GtaFrameImages,
+    GtaImportParams,
+    import_gta_im,
+    rotation_of_cam_rot,
+    write_gta_im,
+)
+from realim.sim.actor import mean_body
+from realim.sim.building import default_building
+from realim.sim.gait import pose_walk
+from realim.sim.sensors import DepthNoise, SceneRenderer, body_capsules, camera_rays
+from realim.sim.walker import simulate_walk
+
+W, H, FOV_DEG = 192, 108, 50.0  # GTA-IM's 1920 x 1080 and default field of view, at a tenth of the size
+F_PX = (H / 2) / np.tan(np.radians(FOV_DEG / 2))
+K = np.array([[F_PX, 0.0, W / 2], [0.0, F_PX, H / 2], [0.0, 0.0, 1.0]])
+RATE_HZ, SECONDS, LAG = 5.0, 16.0, 8  # the camera follows the walk 8 frames (1.6 s) behind the person
+NEAR_M, FAR_M = 0.15, 800.0
+PERSON_ID, BUILDING_ID = 0x1A2B3C, 7  # an id using all three bytes of the _id.png encoding
+NO_IMAGES = 6  # this frame has no image files (the importer fuses the frames that exist)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(4, 4) T_world_cam of a camera at eye looking at target, OpenCV axes (x right, y down, z forward)."""
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = eye
+    return T
+
+
+class Truth:
+    """A Sim-IM walk in building 'ha' with a following camera, and its GTA-IM folder."""
+
+    def __init__(self, folder: Path, *, far_m: float | None = FAR_M) -> None:
+        self.building = default_building("ha")
+        rng = np.random.default_rng(11)
+        walk = simulate_walk(self.building.grid, SECONDS + LAG / RATE_HZ, rng, rate_hz=RATE_HZ)
+        body = mean_body()
+        joints = pose_walk(walk, body, rng).joints_map
+        self.joints = joints[LAG:]
+        n = self.joints.shape[0]
+        root = joints[:, ROOT]
+        self.T_world_cam = np.stack([look_at(root[i] * [1, 1, 0] + [0, 0, 1.7], root[i + LAG]) for i in range(n)])
+        renderer = SceneRenderer(self.building, noise=DepthNoise(sd_per_m2=0.0, edge_hole_prob=0.0))
+        rays = camera_rays(PinholeCamera(W, H, F_PX, F_PX, W / 2, H / 2))
+        self.depth: dict[int, np.ndarray] = {}
+        self.person: dict[int, np.ndarray] = {}
+
+        def images(i: int) -> GtaFrameImages | None:
+            if i == NO_IMAGES:
+                return None
+            caps = body_capsules(self.joints[i], body)
+            seen = renderer.render(rays, self.T_world_cam[i], caps, np.random.default_rng(i), depth_max_m=50.0)
+            empty = renderer.render(rays, self.T_world_cam[i], None, np.random.default_rng(i), depth_max_m=50.0)
+            person = seen.depth_true_m < empty.depth_true_m
+            ids = np.where(np.isfinite(seen.depth_true_m), BUILDING_ID, 0).astype(np.uint32)
+            ids[person] = PERSON_ID
+            self.depth[i], self.person[i] = seen.depth_true_m, person
+            return GtaFrameImages(rgb=seen.rgb, depth_m=seen.depth_true_m, ids=ids)
+
+        self.folder = write_gta_im(
+            folder, self.joints, self.T_world_cam, K, images, near_m=NEAR_M, far_m=far_m, fov_deg=FOV_DEG
+        )
+
+
+@pytest.fixture(scope="module")
+def truth(tmp_path_factory: pytest.TempPathFactory) -> Truth:
+    return Truth(tmp_path_factory.mktemp("gta") / "2020-06-04-23-08-16")
+
+
+@pytest.fixture(scope="module")
+def imported(truth: Truth, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("imported") / "gta"
+    params = GtaImportParams(rate_hz=RATE_HZ, frame_step=2, decimation=1, voxel_m=0.03, cell_m=0.1)
+    import_gta_im([truth.folder], out, params)
+    return out
+
+
+def test_the_writer_reproduces_the_released_layout(truth: Truth) -> None:
+    n = truth.joints.shape[0]
+    names = sorted(p.name for p in truth.folder.iterdir())
+    expected = {f"{i:05d}{s}" for i in range(n) if i != NO_IMAGES for s in (".jpg", ".png", "_id.png")}
+    assert set(names) == expected | {"info_frames.npz", "info_frames.pickle"}
+    with np.load(truth.folder / "info_frames.npz") as z:
+        assert sorted(z.files) == sorted(
+            ["joints_2d", "joints_3d_cam", "joints_3d_world", "world2cam_trans", "intrinsics"]
+        )
+        shapes = {k: z[k].shape for k in z.files}
+        assert all(z[k].dtype == np.float64 for k in z.files)
+        a = {k: z[k] for k in z.files}
+    assert shapes == {"joints_2d": (n, 21, 2), "joints_3d_cam": (n, 21, 3), "joints_3d_world": (n, 21, 3),
+                      "world2cam_trans": (n, 4, 4), "intrinsics": (n, 3, 3)}  # fmt: skip
+    # row-vector convention, as gen_npz.py builds it: world2cam_trans = inv(cam_extr.T)
+    assert np.allclose(a["world2cam_trans"], np.linalg.inv(truth.T_world_cam.transpose(0, 2, 1)))
+    world_h = np.concatenate([a["joints_3d_world"], np.ones((n, 21, 1))], axis=-1)
+    assert np.allclose((world_h @ a["world2cam_trans"])[..., :3], a["joints_3d_cam"], atol=1e-9)
+    assert np.all(a["world2cam_trans"][:, :3, 3] == 0.0)  # the translation sits in the last row
+    for g, r in GTA_TO_REALIM.items():
+        assert np.array_equal(a["joints_3d_world"][:, g], truth.joints[:, r])
+    uv = a["joints_3d_cam"] @ K.T
+    assert np.allclose(a["joints_2d"], uv[..., :2] / uv[..., 2:])
+    assert np.allclose(a["intrinsics"], K) and K[0, 0] == pytest.approx(54 / np.tan(np.radians(25)))
+    frames = pickle.loads((truth.folder / "info_frames.pickle").read_bytes())
+    assert len(frames) == n and {"head", "spine4", "cam_pos", "cam_rot", "cam_near_clip", "cam_far_clip",
+                                 "cam_field_of_view"} <= set(frames[0])  # fmt: skip
+    for i in (0, n // 2, n - 1):  # gen_npz.py's extrinsic from cam_rot (degrees) and cam_pos
+        assert np.allclose(rotation_of_cam_rot(np.array(frames[i]["cam_rot"])), truth.T_world_cam[i, :3, :3])
+        assert np.allclose(frames[i]["cam_pos"], truth.T_world_cam[i, :3, 3])
+
+
+def test_depth_and_id_pngs_decode_with_gta_ims_own_formulas(truth: Truth) -> None:
+    i = 3
+    bgr = cv2.imread(str(truth.folder / f"{i:05d}.png"))  # gta_utils.read_depthmap, written out
+    assert bgr is not None
+    assert bgr.shape == (H, W, 3) and bgr.dtype == np.uint8
+    v = np.concatenate([bgr, np.zeros_like(bgr[..., :1])], axis=2).view(np.uint32)[..., 0].astype(float)
+    with np.errstate(divide="ignore"):
+        depth = NEAR_M * FAR_M / (NEAR_M + 0.05 * 1000 / v * (FAR_M - NEAR_M))
+    z = truth.depth[i]
+    seen = np.isfinite(z)
+    assert np.all(v[~seen] == 0) and np.all(v[seen] > 0)
+    err_m = np.abs(depth[seen] - z[seen])
+    assert err_m.max() < 2.0 * z[seen].max() ** 2 / (50 * NEAR_M)  # the rounding of v, ~ z^2 / (50 near)
+    ids = cv2.imread(str(truth.folder / f"{i:05d}_id.png"), cv2.IMREAD_UNCHANGED)  # gta_utils.generate_id_map
+    assert ids is not None
+    ids = np.concatenate([ids, np.zeros_like(ids[..., :1])], axis=2).view(np.uint32)[..., 0]
+    assert np.array_equal(ids == PERSON_ID, truth.person[i]) and truth.person[i].sum() > 50
+
+
+def test_import_recovers_the_joints_exactly(truth: Truth, imported: Path) -> None:
+    seq = open_dataset(imported).sequence("2020-06-04-23-08-16")
+    meta = seq.meta
+    present = sorted(int(j) for j in GTA_TO_REALIM.values())
+    assert list(meta.joints_present) == present
+    assert meta.source["licence"] == "CC BY-NC 4.0" and meta.source["kind"] == "gta-im"
+    human = seq.human
+    assert np.array_equal(human.joints_map[:, present], truth.joints[:, present].astype(np.float32))
+    assert np.isnan(human.joints_map[:, : Joint.LEFT_SHOULDER]).all()
+    assert np.all(human.conf[:, present] == 1) and np.all(human.conf[:, : Joint.LEFT_SHOULDER] == 0)
+    assert np.allclose(np.diff(human.t), 1 / RATE_HZ)
+    assert not seq.has_robot
+
+
+def test_the_cloud_lies_on_the_building_without_the_person(truth: Truth, imported: Path) -> None:
+    import open3d as o3d
+
+    seq = open_dataset(imported).sequence("2020-06-04-23-08-16")
+    pts = seq.cloud.points_map
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor.from_numpy(np.asarray(truth.building.mesh.vertices, np.float32)),
+        o3d.core.Tensor.from_numpy(np.asarray(truth.building.mesh.faces, np.uint32)),
+    )
+    dist_m = scene.compute_distance(o3d.core.Tensor.from_numpy(pts.astype(np.float32))).numpy()
+    assert pts.shape[0] > 2000
+    # voxel means of a 3 cm grid sit within half a voxel diagonal of the surface; none hang in the air
+    assert np.quantile(dist_m, 0.99) < 0.03 and dist_m.max() < 0.05
+    report = seq.manifest["report"]["import"]["gta_im"]
+    assert report["floor_z_m"] == pytest.approx(0.0, abs=0.02)
+    assert report["depth_frames"] == len(range(0, truth.joints.shape[0], 2)) - 1  # NO_IMAGES is even
+
+
+def test_the_map_agrees_with_the_truth_grid(truth: Truth, imported: Path) -> None:
+    """Every cell the import calls occupied lies within one of its cells of a truth wall, every free cell
+    within one of its cells of truth floor (the truth grid has 5 cm cells, the import 10 cm ones)."""
+    seq = open_dataset(imported).sequence("2020-06-04-23-08-16")
+    grid, true = seq.grid, truth.building.grid
+
+    def distance_to_m(value: int, cells: np.ndarray) -> np.ndarray:
+        rows, cols = np.nonzero(cells)
+        xy = np.column_stack([cols + 0.5, rows + 0.5]) * grid.resolution_m + grid.origin_xy_m
+        ij = np.floor((xy[:, ::-1] - true.origin_xy_m[::-1]) / true.resolution_m).astype(int)
+        away = (true.data != value).astype(np.uint8)
+        return np.asarray(cv2.distanceTransform(away, cv2.DIST_L2, 5)[ij[:, 0], ij[:, 1]] * true.resolution_m)
+
+    occ_m, free_m = distance_to_m(OCCUPIED, grid.data == OCCUPIED), distance_to_m(FREE, grid.data == FREE)
+    assert occ_m.size > 300 and free_m.size > 1000
+    one_cell_m = grid.resolution_m + true.resolution_m / 2
+    assert occ_m.max() <= one_cell_m and np.quantile(occ_m, 0.9) <= grid.resolution_m / 2 + 0.03
+    assert free_m.max() <= one_cell_m and np.mean(free_m == 0) > 0.97
+
+
+def test_a_missing_far_clip_reads_as_800_m(tmp_path: Path, truth: Truth) -> None:
+    frames = pickle.loads((truth.folder / "info_frames.pickle").read_bytes())
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    for p in truth.folder.iterdir():
+        (folder / p.name).symlink_to(p)
+    (folder / "info_frames.pickle").unlink()
+    for f in frames:
+        del f["cam_far_clip"]
+    (folder / "info_frames.pickle").write_bytes(pickle.dumps(frames, protocol=2))
+    out = tmp_path / "out"
+    import_gta_im([folder], out, GtaImportParams(rate_hz=RATE_HZ, frame_step=4))
+    seq = open_dataset(out).sequence("seq")
+    assert "800 m assumed" in seq.manifest["report"]["warnings"][0]
+    assert seq.manifest["report"]["import"]["gta_im"]["floor_z_m"] == pytest.approx(0.0, abs=0.02)
+
+
+class Evil:
+    def __reduce__(self) -> tuple[object, tuple[str]]:
+        return (print, ("this must never run",))
+
+
+def _broken_copy(truth: Truth, tmp_path: Path, how: str) -> Path:
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    for p in truth.folder.iterdir():
+        (folder / p.name).symlink_to(p)
+    if how == "pickle":
+        (folder / "info_frames.pickle").unlink()
+        (folder / "info_frames.pickle").write_bytes(pickle.dumps([Evil()]))
+        return folder
+    with np.load(truth.folder / "info_frames.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    if how == "key":
+        del arrays["intrinsics"]
+    elif how == "shape":
+        arrays["joints_3d_world"] = arrays["joints_3d_world"][:, :18]
+    elif how == "transposed":
+        arrays["world2cam_trans"] = arrays["world2cam_trans"].transpose(0, 2, 1)
+    (folder / "info_frames.npz").unlink()
+    np.savez(folder / "info_frames.npz", **arrays)
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("how", "says"),
+    [
+        ("key", "key(s) intrinsics missing"),
+        ("shape", "'joints_3d_world' has shape (80, 18, 3), expected (80, 21, 3)"),
+        ("transposed", "transpose world2cam_trans"),
+        ("pickle", "builtins.print"),
+    ],
+)
+def test_malformed_input_is_refused_with_one_line(truth: Truth, tmp_path: Path, how: str, says: str) -> None:
+    folder = _broken_copy(truth, tmp_path, how)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["import", "gta-im", str(truth.folder), str(folder), "-o", str(out)])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0] and "this must never run" not in result.output
+    assert not out.exists() and not any(p.name.startswith("out") for p in tmp_path.iterdir() if p != folder)
+
+
+def test_the_cli_imports_and_says_what_it_made(truth: Truth, tmp_path: Path) -> None:
+    out = tmp_path / "gta"
+    result = CliRunner().invoke(
+        cli, ["import", "gta-im", str(truth.folder), "-o", str(out), "--rate", "5", "--frame-step", "8"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "1 sequence(s)" in result.output and open_dataset(out).sequence_ids == ["2020-06-04-23-08-16"]
+    assert CliRunner().invoke(cli, ["validate", str(out)]).exit_code == 0
