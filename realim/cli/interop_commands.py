@@ -162,4 +162,74 @@ def gta_im_command(
     )
 
 
+@export_group.command("authors")
+@click.argument("dataset", type=existing_path)
+@click.option("-o", "--out", type=new_path, required=True, help="Folder of npz files to write (never overwritten).")
+@click.option("--split", default="default", show_default=True, help="Split name in the dataset, or a split file.")
+@click.option("--set", "set_name", default="train", show_default=True, help="Set of the split to export.")
+@click.option(
+    "--protocol",
+    default="realim-v1",
+    show_default=True,
+    help="Protocol (5 Hz, 15 + 15 frames): its grid, actor frames and local maps.",
+)
+def export_authors_command(dataset: Path, out: Path, split: str, set_name: str, protocol: str) -> None:
+    """The authors' preprocessed npz of a set's sequences (their dataset_gta.py loads them): per gap-free run
+    of a sequence, its joints, every window in its actor frame, local maps and root heatmaps.
+
+    \b
+    Example:
+        realim export authors realim-demo/sim-im --split default --set train -o authors/train
+    """
+    from realim.benchmark.protocol import load_protocol
+    from realim.errors import FormatError
+    from realim.format.dataset import open_dataset
+    from realim.interop.authors import export_authors
+
+    reader = open_dataset(dataset)
+    sets = reader.split(split).sets
+    if set_name not in sets:
+        msg = f"{dataset}: split '{split}' has no set '{set_name}' (has {', '.join(sets)})"
+        raise FormatError(msg)
+    report = export_authors(reader, list(sets[set_name]), out, load_protocol(protocol), progress=True)
+    skipped = f"; no window in {', '.join(report.skipped)}" if report.skipped else ""
+    click.echo(f"{report.path}: {report.files} file(s), {report.windows} windows{skipped}")
+
+
+@import_group.command("authors")
+@click.argument("files", nargs=-1, required=True, type=existing_path)
+@click.option("-o", "--out", type=new_path, required=True, help="Dataset folder to write (never overwritten).")
+@click.option(
+    "--extent",
+    type=_POSITIVE,
+    default=4.0,
+    show_default=True,
+    help="Half-width of the files' local maps, metres (Real-IM 4.0, GTA-IM 2.5).",
+)
+@click.option(
+    "--rate",
+    type=_POSITIVE,
+    default=5.0,
+    show_default=True,
+    help="Frame rate, Hz, for files without realim's stamps (realim_t).",
+)
+@click.option("--building", default="authors", show_default=True, help="Building code of the sequences.")
+@click.option("--licence", default="unknown", show_default=True, help=_LICENCE_HELP)
+def import_authors_command(
+    files: tuple[Path, ...], out: Path, extent: float, rate: float, building: str, licence: str
+) -> None:
+    """The authors' preprocessed npz files as a dataset: one sequence per file, joints in the world frame, the
+    cloud from scene_points, the map a mosaic of the files' local maps.
+
+    \b
+    Example:
+        realim import authors npz/*.npz --licence "see the authors' release" -o imported
+    """
+    from realim.interop.authors import import_authors
+
+    path = import_authors(list(files), out, extent_m=extent, rate_hz=rate, building=building, licence=licence,
+                          progress=True)  # fmt: skip
+    click.echo(f"{path}: {len(files)} sequence(s)")
+
+
 COMMANDS = (import_group, export_group)
