@@ -25,7 +25,7 @@ from distributed.diagnostics.plugin import SchedulerPlugin
 from raw_recordings import SEQ, empty_bag, recording, rig_of
 
 from realim.cli import cli
-from realim.cli.convert_batch import convert_to_dataset
+from realim.cli.convert_batch import convert_to_dataset, dataset_splits
 from realim.converters import cluster as cluster_module
 from realim.converters.batch import find_recording, read_recordings
 from realim.format.dataset import open_dataset
@@ -380,3 +380,13 @@ def test_workers_of_another_realim_version_are_refused(
         result.stderr,
     )
     _no_leftovers(tmp_path, set())
+
+
+def test_the_splits_of_a_converted_dataset() -> None:
+    real_im = {"kl_f2_seq1": "kl", "kl_f4_seq2": "kl", "me_f2_seq1": "me", "me_f2_seq2": "me", "op_seq3": "op"}
+    splits = {s.name: s for s in dataset_splits(real_im, seed=0)}
+    assert list(splits) == ["default", "cross-building", "authors"]
+    assert splits["authors"].sets["test"] == ("me_f2_seq1",)
+    test_buildings = {real_im[i] for i in splits["cross-building"].sets["test"]}
+    assert test_buildings and not test_buildings & {real_im[i] for i in splits["cross-building"].sets["train"]}
+    assert [s.name for s in dataset_splits({"ha_f1_seq1": "ha", "ha_f1_seq2": "ha"}, seed=0)] == ["default"]
