@@ -276,8 +276,9 @@ async def submit(
         async with ctx.store.receive(request.stream(), cap) as incoming:
             if incoming.size_bytes == 0:
                 raise Refused(HTTPStatus.UNPROCESSABLE_ENTITY, "empty upload: send the .npz file as the request body")
-            done = await run_in_threadpool(accept, ctx.db, ctx.store, p, phase_set, caller.team_id, incoming,
-                                           idempotency_key=idempotency_key)  # fmt: skip
+            async with ctx.intake:  # web.INTAKE_SLOTS at once: reads keep threads of the pool
+                done = await run_in_threadpool(accept, ctx.db, ctx.store, p, phase_set, caller.team_id, incoming,
+                                               idempotency_key=idempotency_key)  # fmt: skip
     except TooLarge as err:
         msg = f"upload is over the {p.max_upload_mb} MiB cap of phase '{p.name}'"
         raise Refused(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, msg) from err

@@ -5,6 +5,7 @@ the whole set's figures (from which the private half could be worked out) are sh
 and to admins always; a team sees its own submissions' states and failure messages, nobody else's.
 """
 
+import asyncio
 import datetime as dt
 from dataclasses import dataclass, field
 from http import HTTPStatus
@@ -26,6 +27,8 @@ from realim.leaderboard.store import Store
 from realim.leaderboard.verdicts import MarkCache
 
 __all__ = [
+    "INTAKE_SLOTS",
+    "MAX_PHASE_NAME",
     "SESSION_COOKIE",
     "Access",
     "Context",
@@ -39,6 +42,8 @@ __all__ = [
 ]
 
 SESSION_COOKIE = "realim_session"
+MAX_PHASE_NAME = 64
+INTAKE_SLOTS = 2  # uploads validated at once: validation is CPU work, and each one holds a thread of the pool
 
 
 @dataclass
@@ -50,6 +55,9 @@ class Context:
     store: Store
     scorer: Scorer
     slowdown: SlowDown = field(default_factory=SlowDown)
+    # Uploads wait here (in the event loop, holding no thread) for their turn to be validated: a burst of
+    # uploads would otherwise take every thread of the pool that the board and page reads also run in.
+    intake: asyncio.Semaphore = field(default_factory=lambda: asyncio.Semaphore(INTAKE_SLOTS))
     boards: BoardCache = field(default_factory=BoardCache)
     marks: MarkCache = field(default_factory=MarkCache)
 
@@ -60,7 +68,10 @@ class Context:
             Refused: 404, no such phase.
         """
         with self.db.session() as session:
-            phase = session.scalar(select(Phase).where(Phase.name == name))
+            # a phase name is letters, digits, '-' and '_' (config.py): anything else (a NUL, which PostgreSQL
+            # refuses in text, a path trick) is no phase, without a query
+            valid = 0 < len(name) <= MAX_PHASE_NAME and name.replace("-", "").replace("_", "").isalnum()
+            phase = session.scalar(select(Phase).where(Phase.name == name)) if valid else None
             if phase is None:
                 known = ", ".join(session.scalars(select(Phase.name)))
                 raise Refused(HTTPStatus.NOT_FOUND, f"no phase '{name}' (this site has: {known})")
