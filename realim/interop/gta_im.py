@@ -56,6 +56,7 @@ __all__ = [
     "GtaFrames",
     "GtaImportParams",
     "GtaImportReport",
+    "ImportedSequence",
     "cam_rot_deg",
     "decode_depth",
     "decode_ids",
@@ -100,7 +101,6 @@ GTA_TO_REALIM: Final[dict[int, Joint]] = {
 }  # fmt: skip
 JOINTS_PRESENT: Final = tuple(sorted(int(j) for j in GTA_TO_REALIM.values()))
 
-_FRAME_PNG: Final = re.compile(r"^(\d{5})\.png$")
 _NAME_BAD: Final = re.compile(r"[^A-Za-z0-9_.-]+")
 _CONVENTION_TOL_M: Final = 0.01  # joints_3d_cam must follow from joints_3d_world and world2cam_trans this closely
 
@@ -203,9 +203,10 @@ _SAFE_GLOBALS: Final[frozenset[tuple[str, str]]] = frozenset(
         ("builtins", "dict"), ("builtins", "list"), ("builtins", "tuple"), ("builtins", "set"),
         ("builtins", "frozenset"), ("builtins", "float"), ("builtins", "int"), ("builtins", "complex"),
         ("builtins", "str"), ("builtins", "bytes"), ("builtins", "bool"), ("collections", "OrderedDict"),
-        ("copy_reg", "_reconstructor"), ("copyreg", "_reconstructor"), ("__builtin__", "object"),
-        ("builtins", "object"),
+        ("copyreg", "_reconstructor"), ("builtins", "object"),  # Python 2 names arrive mapped (fix_imports)
+        ("_codecs", "encode"),  # how protocol 2 pickles from Python 3 carry bytes (numpy array buffers)
         *((m, n) for m in ("numpy.core.multiarray", "numpy._core.multiarray") for n in ("_reconstruct", "scalar")),
+        *((m, "_frombuffer") for m in ("numpy.core.numeric", "numpy._core.numeric")),  # protocol 5 arrays
         ("numpy", "ndarray"), ("numpy", "dtype"),
     }
 )  # fmt: skip
@@ -221,8 +222,6 @@ class _SafeUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) in _SAFE_GLOBALS:
             return super().find_class(module, name)
-        if (module, name) == ("copy_reg", "_reconstructor"):
-            return super().find_class("copyreg", "_reconstructor")
         msg = f"{self.where}: the pickle refers to {module}.{name}, which GTA-IM files never hold; refused unread"
         raise FormatError(msg)
 
@@ -512,13 +511,22 @@ def _clip_warnings(clips: ClipPlanes) -> list[str]:
 
 
 @dataclass(frozen=True)
-class _Imported:
+class ImportedSequence:
+    """One imported sequence and how many depth frames its cloud was fused from."""
+
     seq: SequenceData
     depth_frames: int
 
 
-def read_gta_sequence(folder: Path, p: GtaImportParams = GtaImportParams()) -> _Imported:
+def read_gta_sequence(
+    folder: Path, p: GtaImportParams = GtaImportParams(), *, progress: bool = False
+) -> ImportedSequence:
     """One GTA-IM sequence folder -> a robot-less realim sequence (joints, the fused cloud, the map from it).
+
+    Args:
+        folder: the sequence folder.
+        p: import settings.
+        progress: show a tqdm bar over the depth frames (thousands in a released sequence).
 
     Raises:
         FormatError: a malformed or missing file.
@@ -533,7 +541,10 @@ def read_gta_sequence(folder: Path, p: GtaImportParams = GtaImportParams()) -> _
     used: list[int] = []
 
     def counted() -> Iterator[tuple[NDArrayF64, NDArrayF32, NDArrayU8 | None, Any]]:
-        for item in _depth_frames(folder, frames, clips, p):
+        for item in tqdm(
+            _depth_frames(folder, frames, clips, p), desc=folder.name, unit="depth frame",
+            total=len(range(0, frames.n, p.frame_step)), disable=not progress, dynamic_ncols=True,
+        ):  # fmt: skip
             used.append(1)
             yield item
 
@@ -593,7 +604,7 @@ def read_gta_sequence(folder: Path, p: GtaImportParams = GtaImportParams()) -> _
         conf=np.asarray(present, dtype=np.float32),
         interpolated=np.zeros(frames.n, dtype=bool),
     )
-    return _Imported(SequenceData(meta=meta, human=human, robot=None, grid=grid, cloud=cloud), len(used))
+    return ImportedSequence(SequenceData(meta=meta, human=human, robot=None, grid=grid, cloud=cloud), len(used))
 
 
 def import_gta_im(
@@ -620,8 +631,8 @@ def import_gta_im(
     with dataset_writer(
         out, name="gta-im", description=f"{len(folders)} GTA-IM sequence(s) ({LICENCE})", source=provenance
     ) as builder:
-        for folder in tqdm(folders, desc="import gta-im", unit="seq", disable=not progress, dynamic_ncols=True):
-            imported = read_gta_sequence(folder, p)
+        for folder in folders:
+            imported = read_gta_sequence(folder, p, progress=progress)
             builder.add(imported.seq)
             frames += imported.seq.human.t.size
             depth_frames += imported.depth_frames

@@ -5,6 +5,7 @@ tools (gen_npz.py, gta_utils.read_depthmap / generate_id_map), not with the modu
 checked against the simulator's truth: joints, the building's mesh, the truth occupancy grid.
 """
 
+import gzip
 import pickle
 from pathlib import Path
 
@@ -204,21 +205,31 @@ def test_the_map_agrees_with_the_truth_grid(truth: Truth, imported: Path) -> Non
     assert free_m.max() <= one_cell_m and np.mean(free_m == 0) > 0.97
 
 
-def test_a_missing_far_clip_reads_as_800_m(tmp_path: Path, truth: Truth) -> None:
+def test_realtimeinfo_with_numpy_values_and_no_far_clip(tmp_path: Path, truth: Truth) -> None:
+    """Without info_frames.pickle the clip planes come from realtimeinfo.gz ({'frames': [...]}, here gzipped,
+    numpy values as the recorder's Python kept them); a missing far clip is GTA-IM's 800 m, said in the report."""
     frames = pickle.loads((truth.folder / "info_frames.pickle").read_bytes())
+    folder = _linked_copy(truth, tmp_path)
+    (folder / "info_frames.pickle").unlink()
+    for f in frames:
+        del f["cam_far_clip"]
+        f["cam_pos"], f["cam_near_clip"] = np.array(f["cam_pos"]), np.float64(f["cam_near_clip"])
+    (folder / "realtimeinfo.gz").write_bytes(gzip.compress(pickle.dumps({"frames": frames}, protocol=2)))
+    out = tmp_path / "out"
+    import_gta_im([folder], out, GtaImportParams(rate_hz=RATE_HZ, frame_step=4))
+    report = open_dataset(out).sequence("seq").manifest["report"]
+    assert report["warnings"] == [f"{len(frames)} frame(s) without cam_far_clip in realtimeinfo.gz: 800 m assumed"]
+    assert report["import"]["gta_im"]["clip_planes"] == "realtimeinfo.gz"
+    assert report["import"]["gta_im"]["floor_z_m"] == pytest.approx(0.0, abs=0.02)
+
+
+def _linked_copy(truth: Truth, tmp_path: Path) -> Path:
+    """A folder of links to the truth sequence's files (replace one to break it)."""
     folder = tmp_path / "seq"
     folder.mkdir()
     for p in truth.folder.iterdir():
         (folder / p.name).symlink_to(p)
-    (folder / "info_frames.pickle").unlink()
-    for f in frames:
-        del f["cam_far_clip"]
-    (folder / "info_frames.pickle").write_bytes(pickle.dumps(frames, protocol=2))
-    out = tmp_path / "out"
-    import_gta_im([folder], out, GtaImportParams(rate_hz=RATE_HZ, frame_step=4))
-    seq = open_dataset(out).sequence("seq")
-    assert "800 m assumed" in seq.manifest["report"]["warnings"][0]
-    assert seq.manifest["report"]["import"]["gta_im"]["floor_z_m"] == pytest.approx(0.0, abs=0.02)
+    return folder
 
 
 class Evil:
@@ -227,10 +238,7 @@ class Evil:
 
 
 def _broken_copy(truth: Truth, tmp_path: Path, how: str) -> Path:
-    folder = tmp_path / "seq"
-    folder.mkdir()
-    for p in truth.folder.iterdir():
-        (folder / p.name).symlink_to(p)
+    folder = _linked_copy(truth, tmp_path)
     if how == "pickle":
         (folder / "info_frames.pickle").unlink()
         (folder / "info_frames.pickle").write_bytes(pickle.dumps([Evil()]))
