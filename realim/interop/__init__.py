@@ -4,4 +4,4 @@
 `authors`: the authors' preprocessed npz (Jiang et al. 2024), written from a realim dataset and read back.
 """
 
-__all__ = ["authors", "gta_im", "tracks"]
+__all__ = ["authors", "gta_im", "provenance", "tracks"]

@@ -20,7 +20,6 @@ its T frames and every window `fidx` = 0 ... T - 30 (stride 1), so the loader's 
 """
 
 import math
-import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +38,8 @@ from realim.format.dataset import DatasetReader, dataset_writer
 from realim.format.maps import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from realim.format.sequence import HumanTrack, SequenceData, SequenceMeta, SequenceReader
 from realim.format.skeleton import NUM_JOINTS, ROOT
-from realim.io import atomic_dir, read_npz, sha256_file, write_npz
+from realim.interop.provenance import file_record, realim_name
+from realim.io import atomic_dir, read_npz, write_npz
 from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat
 
 __all__ = [
@@ -59,7 +59,6 @@ WINDOW: Final = 30
 STD_CELLS: Final = 2.0  # traj2map's Normal(0, 2) over pixel distances
 REQUIRED: Final = ("joints", "joints_a", "pose_a_mat_list")
 _CONSISTENT_M: Final = 1e-3  # joints_a mapped by pose_a_mat_list must give joints within this
-_NAME_BAD: Final = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
 def gaussian_maps(xy_m: NDArrayFloat, size: int, extent_m: float, std_cells: float = STD_CELLS) -> NDArrayF32:
@@ -290,10 +289,6 @@ def mosaic_grid(runs: Sequence[AuthorsRun], extent_m: float) -> OccupancyGrid:
     return OccupancyGrid(data=data, resolution_m=cell, origin_xy_m=(float(origin[0]), float(origin[1])))
 
 
-def _name(text: str) -> str:
-    return (_NAME_BAD.sub("_", text).strip("_.-") or "x")[:128]
-
-
 def _sequence(
     run: AuthorsRun, seq_id: str, building: str, provenance: dict[str, object], grid: OccupancyGrid
 ) -> SequenceData:
@@ -316,7 +311,7 @@ def _sequence(
         joints_present=present,
         source={
             **provenance,
-            "files": [{"name": run.path.name, "sha256": sha256_file(run.path), "bytes": run.path.stat().st_size}],
+            "files": [file_record(run.path)],
         },
         report={
             "dropped_frames": {},
@@ -356,10 +351,10 @@ def import_authors(
     """
     runs = [read_authors_file(p, rate_hz=rate_hz) for p in tqdm(files, desc="read", disable=not progress)]
     grid = mosaic_grid(runs, extent_m)
-    ids = [_name(r.path.stem) for r in runs]
+    ids = [realim_name(r.path.stem) for r in runs]
     provenance = {"kind": "authors-npz", "licence": licence, "extent_m": extent_m, "rate_hz": rate_hz}
-    with dataset_writer(out, name=_name(building), source=provenance, share_environments=True) as builder:
+    with dataset_writer(out, name=realim_name(building), source=provenance, share_environments=True) as builder:
         for seq_id, run in zip(ids, runs, strict=True):
-            builder.add(_sequence(run, seq_id, _name(building), provenance, grid))
+            builder.add(_sequence(run, seq_id, realim_name(building), provenance, grid))
         builder.add_split(by_sequence(ids))
     return out

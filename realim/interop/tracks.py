@@ -9,7 +9,6 @@ covering the tracks.
 """
 
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum, unique
@@ -25,7 +24,7 @@ from realim.format.dataset import dataset_writer
 from realim.format.maps import FREE, FREE_THRESH, OCCUPIED, OCCUPIED_THRESH, UNKNOWN, OccupancyGrid, read_map, read_pgm
 from realim.format.sequence import HumanTrack, SequenceData, SequenceMeta
 from realim.format.skeleton import NUM_JOINTS, ROOT
-from realim.io import sha256_file
+from realim.interop.provenance import file_record, realim_name
 from realim.typing import NDArrayF32, NDArrayF64
 
 __all__ = [
@@ -41,7 +40,6 @@ __all__ = [
     "split_tracks",
 ]
 
-_NAME_BAD: Final = re.compile(r"[^A-Za-z0-9_.-]+")
 _NO_MAP_MARGIN_M: Final = 2.0  # the all-unknown map reaches this far beyond the tracks
 _NO_MAP_RESOLUTION_M: Final = 0.1
 GAP_STEPS: Final = 3.0  # without --max-gap: a step longer than this many median steps splits a track
@@ -309,12 +307,6 @@ def unknown_grid(xy_m: NDArrayF64) -> OccupancyGrid:
     )
 
 
-def _name(text: str) -> str:
-    """A realim name from free text (ids, buildings): other characters become '_'."""
-    name = _NAME_BAD.sub("_", text).strip("_.-") or "x"
-    return name[:128]
-
-
 def _human(piece: TrackPiece) -> HumanTrack:
     """A path-only track: the root alone, every other joint NaN with confidence 0."""
     n = piece.t_s.size
@@ -363,7 +355,7 @@ def import_tracks(
         raise FormatError(msg)
     tables = [read_track_file(p, options) for p in files]
     pieces_of = [split_tracks(t, options.max_gap_s) for t in tables]
-    building = _name(building or files[0].stem)
+    building = realim_name(building or files[0].stem)
     if map_yaml is not None:
         grid, map_file = read_map(map_yaml), map_yaml
     elif map_image is not None:
@@ -371,7 +363,7 @@ def import_tracks(
     else:
         grid, map_file = unknown_grid(np.concatenate([t.xyz_m[:, :2] for t in tables])), None
     inputs = [*files, *([map_file] if map_file is not None else [])]
-    source_files = [{"name": p.name, "sha256": sha256_file(p), "bytes": p.stat().st_size} for p in inputs]
+    source_files = [file_record(p) for p in inputs]
     kept = [(t, p) for t, ps in zip(tables, pieces_of, strict=True) for p in ps if p.t_s.size >= options.min_frames]
     dropped = sum(len(ps) for ps in pieces_of) - len(kept)
     if not kept:
@@ -380,7 +372,7 @@ def import_tracks(
     provenance = {"kind": "tracks", "files": source_files, "licence": licence, "options": _options_json(options)}
     ids: list[str] = []
     with dataset_writer(
-        out, name=_name(name or building), description=f"path-only tracks imported from {len(files)} file(s)",
+        out, name=realim_name(name or building), description=f"path-only tracks imported from {len(files)} file(s)",
         source=provenance, share_environments=True,
     ) as builder:  # fmt: skip
         pieces_per_track: dict[tuple[Path, str], int] = {}
@@ -391,11 +383,11 @@ def import_tracks(
             key = (table.path, piece.track)
             seen[key] = seen.get(key, 0) + 1
             suffix = f"_{seen[key]}" if pieces_per_track[key] > 1 else ""
-            seq_id = _name(f"{table.path.stem}_{piece.track}{suffix}")
+            seq_id = realim_name(f"{table.path.stem}_{piece.track}{suffix}")
             meta = SequenceMeta(
                 id=seq_id,
                 building=building,
-                actor=_name(f"{table.path.stem}.{piece.track}"),
+                actor=realim_name(f"{table.path.stem}.{piece.track}"),
                 rig="tracks",
                 joints_present=(ROOT,),
                 source=provenance,
