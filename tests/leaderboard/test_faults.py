@@ -7,6 +7,7 @@ only once the scorer has opened the file, so "in the middle of a score" is a fac
 its own site (lease 1 s) on SQLite or PostgreSQL and its own processes, and kills only those.
 """
 
+import asyncio
 import contextlib
 import http.client
 import os
@@ -45,6 +46,7 @@ from realim.leaderboard.limits import quota
 from realim.leaderboard.models import Event, Phase, Result, Scope, State, Submission, Team, utcnow
 from realim.leaderboard.queue import DAMAGED, queue_status
 from realim.leaderboard.scoring import Scorer
+from realim.leaderboard.server import create_app
 from realim.leaderboard.site import Site, init_site
 from realim.leaderboard.store import Store
 from realim.models.baselines import predict_baseline
@@ -471,6 +473,12 @@ def _hold_lock(db_file: Path, hold_s: float, rounds: int = 1, *, wait: bool = Tr
     return proc
 
 
+def _done(holder: subprocess.Popen[str]) -> int:
+    """Wait for a lock holder to finish its rounds; its exit status (its pipe closed)."""
+    holder.communicate(timeout=WAIT_S)
+    return holder.returncode
+
+
 def test_a_write_waits_out_a_lock_held_past_sqlites_busy_timeout_and_a_lock_held_too_long_is_one_line(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
@@ -483,13 +491,13 @@ def test_a_write_waits_out_a_lock_held_past_sqlites_busy_timeout_and_a_lock_held
         session.add(Team(name="after the lock", hosted=False))
     assert time.monotonic() - start > 0.8  # it did wait for the other writer
     assert sum("database is locked" in r.getMessage() for r in caplog.records) >= 2  # retried past busy_timeout
-    holder.wait()
+    assert _done(holder) == 0
     impatient = Database(url, busy_timeout_ms=100, lock_wait_s=0.5)
     holder = _hold_lock(tmp_path / "locked.db", hold_s=3.0)
     busy = r"^the database stayed locked by another writer for \d+ s \(\d+ tries\); retry in a few seconds$"
     with pytest.raises(DatabaseBusyError, match=busy), impatient.write_session() as session:
         session.add(Team(name="never", hosted=False))
-    holder.wait()
+    assert _done(holder) == 0
     with db.session() as session:
         assert list(session.scalars(select(Team.name))) == ["after the lock"]
     db.dispose()
@@ -511,7 +519,7 @@ def test_requests_and_workers_succeed_while_other_writers_hold_the_sqlite_lock(
             answers += [c.get("/api/v1/submissions"), c.get(f"/api/v1/phases/{PHASE}/board")]
         assert [a.status_code for a in answers] == [202, 202, 202, 200, 200], [a.text for a in answers]
         for proc in (long, *busy):
-            assert proc.wait(timeout=WAIT_S) == 0
+            assert _done(proc) == 0
         for answer, path in zip(answers[:3], files.paths, strict=False):
             _scored_once(fs, answer.json()["submission"], path)
         log = (site.logs_dir / "server.log").read_text()
@@ -549,3 +557,32 @@ def test_the_scoring_time_limit_is_read_from_site_yaml_and_checked(tmp_path: Pat
     path.write_text(f"dataset: {tmp_path}\nscore_timeout_s: soon\n")
     with pytest.raises(SiteError, match=r"site\.yaml\.score_timeout_s: expected"):
         load_site_config(path)
+
+
+def test_an_upload_that_cannot_get_the_write_lock_in_time_is_a_503_with_retry_after_and_leaves_nothing(
+    sim_dataset: Path, files: Files, tmp_path: Path
+) -> None:
+    fs = _new_site(sim_dataset, files, tmp_path / "site", None)
+    try:
+        app = create_app(fs.site)
+        app.state.ctx.db = Database(fs.site.database_url, busy_timeout_ms=100, lock_wait_s=0.5)  # the waits, shortened
+        body = files.paths[0].read_bytes()
+        headers = {"Authorization": f"Bearer {fs.token}", "Content-Type": "application/octet-stream"}
+
+        def post() -> httpx.Response:
+            async def go() -> httpx.Response:
+                async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://site") as c:
+                    return await c.post(UPLOAD, content=body, headers=headers)
+
+            return asyncio.run(go())
+
+        holder = _hold_lock(fs.site.root / "realim.db", hold_s=3.0)
+        refused = post()
+        assert refused.status_code == 503 and refused.headers["retry-after"] == "5", refused.text
+        assert refused.json()["detail"].startswith("the database stayed locked by another writer for ")
+        assert fs.store.stored() == [] and _used(fs) == (0, 20)  # nothing stored, no row, no quota spent
+        assert _done(holder) == 0
+        assert post().status_code == 202  # the retry, once the lock is free
+        app.state.ctx.db.dispose()
+    finally:
+        _close(fs)
