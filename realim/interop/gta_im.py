@@ -320,8 +320,8 @@ def decode_depth(bgr: NDArrayU8, near_m: float, far_m: float) -> NDArrayF32:
 def encode_depth(depth_m: NDArrayF32, near_m: float, far_m: float) -> NDArrayU8:
     """(H, W) z-depth, metres (inf or 0 for nothing) -> the BGR bytes of a GTA-IM depth PNG.
 
-    v is rounded to an integer, so the depth read back is off by about depth^2 / (50 near) per unit of v
-    (3 mm at 10 m with near 0.15 m, far 800 m).
+    v is rounded to an integer; depth is close to near * v / 50 well inside the far clip, so the depth read
+    back is off by at most near / 100 (1.5 mm with GTA's near clip of 0.15 m).
     """
     z = np.asarray(depth_m, dtype=np.float64)
     valid = np.isfinite(z) & (z > 0)

@@ -145,7 +145,7 @@ def test_depth_and_id_pngs_decode_with_gta_ims_own_formulas(truth: Truth) -> Non
     seen = np.isfinite(z)
     assert np.all(v[~seen] == 0) and np.all(v[seen] > 0)
     err_m = np.abs(depth[seen] - z[seen])
-    assert err_m.max() < 2.0 * z[seen].max() ** 2 / (50 * NEAR_M)  # the rounding of v, ~ z^2 / (50 near)
+    assert err_m.max() < 1.01 * NEAR_M / 100  # the rounding of v: z ~ near v / 50 inside the far clip
     ids = cv2.imread(str(truth.folder / f"{i:05d}_id.png"), cv2.IMREAD_UNCHANGED)  # gta_utils.generate_id_map
     assert ids is not None
     ids = np.concatenate([ids, np.zeros_like(ids[..., :1])], axis=2).view(np.uint32)[..., 0]
@@ -178,8 +178,9 @@ def test_the_cloud_lies_on_the_building_without_the_person(truth: Truth, importe
     )
     dist_m = scene.compute_distance(o3d.core.Tensor.from_numpy(pts.astype(np.float32))).numpy()
     assert pts.shape[0] > 2000
-    # voxel means of a 3 cm grid sit within half a voxel diagonal of the surface; none hang in the air
-    assert np.quantile(dist_m, 0.99) < 0.03 and dist_m.max() < 0.05
+    # voxel means of a 3 cm grid sit on planar surfaces (measured p99 1.3 mm), off them only at edges and
+    # corners (max 12 mm); a person point left in would sit a body radius off any surface
+    assert np.quantile(dist_m, 0.99) < 0.005 and dist_m.max() < 0.03
     report = seq.manifest["report"]["import"]["gta_im"]
     assert report["floor_z_m"] == pytest.approx(0.0, abs=0.02)
     assert report["depth_frames"] == len(range(0, truth.joints.shape[0], 2)) - 1  # NO_IMAGES is even
