@@ -98,12 +98,12 @@ def _case(name: str, tmp: Path, rec: Path) -> tuple[list[str], str]:
     elif name == "wrong message type":
         doc["odometry"]["topic"] = rig.front.imu_topic
         match = r"has type sensor_msgs/msg/Imu; rig .* expects nav_msgs/msg/Odometry"
-    elif name == "newer database schema":
+    elif name == "newer database lacking a needed column":
         db = Path(shutil.copy(db, tmp / "newer.db"))
         with sqlite3.connect(db) as con:
-            con.execute("UPDATE Admin SET version = '0.22.1'")
+            con.executescript("UPDATE Admin SET version = '0.24.0'; ALTER TABLE Node DROP COLUMN pose;")
         con.close()
-        match = r"newer\.db: rtabmap database schema 0\.22\.1 is newer than realim"
+        match = r"newer\.db: table Node lacks column\(s\) pose, which realim needs"
     elif name == "empty recording":
         bag = empty_bag(tmp / "empty.bag", rig)
         match = r"empty\.bag: topic .* has no messages; the recording is empty"
@@ -122,7 +122,7 @@ def _case(name: str, tmp: Path, rec: Path) -> tuple[list[str], str]:
         "unindexed bag",
         "missing topic",
         "wrong message type",
-        "newer database schema",
+        "newer database lacking a needed column",
         "empty recording",
         "not a database",
     ],
@@ -150,9 +150,9 @@ def test_failed_force_keeps_the_old_output(tmp_path: Path, tmp_path_factory: pyt
     out = tmp_path / "out" / SEQ
     out.mkdir(parents=True)
     (out / "old.txt").write_text("the earlier conversion")
-    args, _ = _case("newer database schema", tmp_path, rec)
+    args, _ = _case("newer database lacking a needed column", tmp_path, rec)
     result = CliRunner().invoke(cli, ["convert", *args, "-o", str(out), "--force"])
-    assert result.exit_code == 2 and "newer than realim" in result.stderr
+    assert result.exit_code == 2 and "which realim needs" in result.stderr
     assert sorted(p.name for p in out.parent.iterdir()) == [SEQ] and (out / "old.txt").read_text() == (
         "the earlier conversion"
     )
