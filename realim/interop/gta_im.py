@@ -265,7 +265,8 @@ def read_clip_planes(folder: Path, n: int) -> ClipPlanes:
     """The clip planes of a sequence's n frames: `info_frames.pickle`, else `realtimeinfo.gz`, else defaults.
 
     Raises:
-        FormatError: a pickle that is not GTA-IM's list of frame dicts, holds a different number of frames,
+        FormatError: a pickle that is not GTA-IM's list of frame dicts, holds a different number of frames
+            (realtimeinfo.gz may hold more, the frames gen_npz.py dropped, where its clip planes are constant),
             or lacks `cam_near_clip`.
     """
     for name in (PICKLE_FILE, REALTIME_FILE):
@@ -277,9 +278,6 @@ def read_clip_planes(folder: Path, n: int) -> ClipPlanes:
         if not isinstance(frames, list) or not all(isinstance(f, dict) for f in frames):
             msg = f"{path}: expected a list of per-frame dicts (or {{'frames': [...]}}), got {type(obj).__name__}"
             raise FormatError(msg)
-        if len(frames) != n:
-            msg = f"{path}: {len(frames)} frames, but info_frames.npz has {n}; the files are of different sequences"
-            raise FormatError(msg)
         try:
             near = np.array([float(f["cam_near_clip"]) for f in frames])
             far = np.array([float(f.get("cam_far_clip", DEFAULT_FAR_CLIP_M)) for f in frames])
@@ -289,7 +287,15 @@ def read_clip_planes(folder: Path, n: int) -> ClipPlanes:
         if not (np.all(near > 0) and np.all(far > near)):
             msg = f"{path}: clip planes must satisfy 0 < near < far"
             raise FormatError(msg)
-        return ClipPlanes(near, far, name, sum("cam_far_clip" not in f for f in frames))
+        missing_far = sum("cam_far_clip" not in f for f in frames)
+        if len(frames) == n:
+            return ClipPlanes(near, far, name, missing_far)
+        # realtimeinfo.gz lists every recorded frame, the npz only those whose images were kept (gen_npz.py),
+        # and the renaming lost which: constant planes still apply, varying ones cannot be assigned
+        if name == REALTIME_FILE and np.ptp(near) == 0 and np.ptp(far) == 0:
+            return ClipPlanes(np.full(n, near[0]), np.full(n, far[0]), name, n if missing_far else 0)
+        msg = f"{path}: {len(frames)} frames, but info_frames.npz has {n}; the files are of different sequences"
+        raise FormatError(msg)
     return ClipPlanes(np.full(n, DEFAULT_NEAR_CLIP_M), np.full(n, DEFAULT_FAR_CLIP_M), "default", n)
 
 

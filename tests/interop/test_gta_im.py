@@ -208,14 +208,16 @@ def test_the_map_agrees_with_the_truth_grid(truth: Truth, imported: Path) -> Non
 
 def test_realtimeinfo_with_numpy_values_and_no_far_clip(tmp_path: Path, truth: Truth) -> None:
     """Without info_frames.pickle the clip planes come from realtimeinfo.gz ({'frames': [...]}, here gzipped,
-    numpy values as the recorder's Python kept them); a missing far clip is GTA-IM's 800 m, said in the report."""
+    numpy values as the recorder's Python kept them, more frames than the npz but constant planes); a missing
+    far clip is GTA-IM's 800 m, said in the report."""
     frames = pickle.loads((truth.folder / "info_frames.pickle").read_bytes())
     folder = _linked_copy(truth, tmp_path)
     (folder / "info_frames.pickle").unlink()
     for f in frames:
         del f["cam_far_clip"]
         f["cam_pos"], f["cam_near_clip"] = np.array(f["cam_pos"]), np.float64(f["cam_near_clip"])
-    (folder / "realtimeinfo.gz").write_bytes(gzip.compress(pickle.dumps({"frames": frames}, protocol=2)))
+    recorded = frames + frames[:5]  # realtimeinfo.gz also lists the frames gen_npz.py dropped for lack of images
+    (folder / "realtimeinfo.gz").write_bytes(gzip.compress(pickle.dumps({"frames": recorded}, protocol=2)))
     out = tmp_path / "out"
     import_gta_im([folder], out, GtaImportParams(rate_hz=RATE_HZ, frame_step=4))
     report = open_dataset(out).sequence("seq").manifest["report"]
