@@ -352,6 +352,10 @@ def import_authors(
     runs = [read_authors_file(p, rate_hz=rate_hz) for p in tqdm(files, desc="read", disable=not progress)]
     grid = mosaic_grid(runs, extent_m)
     ids = [realim_name(r.path.stem) for r in runs]
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:
+        msg = f"two files make sequence id '{twice[0]}' (one file name in two folders?); rename one"
+        raise FormatError(msg)
     provenance = {"kind": "authors-npz", "licence": licence, "extent_m": extent_m, "rate_hz": rate_hz}
     with dataset_writer(out, name=realim_name(building), source=provenance, share_environments=True) as builder:
         for seq_id, run in zip(ids, runs, strict=True):

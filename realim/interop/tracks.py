@@ -9,6 +9,7 @@ covering the tracks.
 """
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum, unique
@@ -317,6 +318,26 @@ def _human(piece: TrackPiece) -> HumanTrack:
     return HumanTrack(t=piece.t_s.copy(), joints_map=joints, conf=conf, interpolated=np.zeros(n, dtype=bool))
 
 
+def _piece_ids(kept: Sequence[tuple[TrackTable, TrackPiece]]) -> list[str]:
+    """Sequence ids `<file stem>_<track>`, with `_<k>` for the k-th piece of a track split at gaps.
+
+    Raises:
+        FormatError: two pieces get one id (files with one stem, or track ids equal once made names).
+    """
+    count = Counter((table.path, piece.track) for table, piece in kept)
+    seen: Counter[tuple[Path, str]] = Counter()
+    ids: list[str] = []
+    for table, piece in kept:
+        key = (table.path, piece.track)
+        seen[key] += 1
+        ids.append(realim_name(f"{table.path.stem}_{piece.track}" + (f"_{seen[key]}" if count[key] > 1 else "")))
+    twice = [i for i, n in Counter(ids).items() if n > 1]
+    if twice:
+        msg = f"two tracks make sequence id '{twice[0]}' (files with one name, or such track ids); rename a file"
+        raise FormatError(msg)
+    return ids
+
+
 def import_tracks(
     files: Sequence[Path],
     out: Path,
@@ -370,20 +391,14 @@ def import_tracks(
         msg = f"{files[0]}: no track has {options.min_frames} or more frames between gaps; lower --min-frames"
         raise FormatError(msg)
     provenance = {"kind": "tracks", "files": source_files, "licence": licence, "options": _options_json(options)}
-    ids: list[str] = []
+    ids = _piece_ids(kept)
     with dataset_writer(
         out, name=realim_name(name or building), description=f"path-only tracks imported from {len(files)} file(s)",
         source=provenance, share_environments=True,
     ) as builder:  # fmt: skip
-        pieces_per_track: dict[tuple[Path, str], int] = {}
-        for table, piece in kept:
-            pieces_per_track[(table.path, piece.track)] = pieces_per_track.get((table.path, piece.track), 0) + 1
-        seen: dict[tuple[Path, str], int] = {}
-        for table, piece in tqdm(kept, desc="import tracks", unit="track", disable=not progress, dynamic_ncols=True):
-            key = (table.path, piece.track)
-            seen[key] = seen.get(key, 0) + 1
-            suffix = f"_{seen[key]}" if pieces_per_track[key] > 1 else ""
-            seq_id = realim_name(f"{table.path.stem}_{piece.track}{suffix}")
+        pairs = zip(ids, kept, strict=True)
+        for seq_id, (table, piece) in tqdm(pairs, total=len(ids), desc="import tracks", unit="track",
+                                           disable=not progress, dynamic_ncols=True):  # fmt: skip
             meta = SequenceMeta(
                 id=seq_id,
                 building=building,
@@ -400,7 +415,6 @@ def import_tracks(
                 description=f"track {piece.track} of {table.path.name}",
             )
             builder.add(SequenceData(meta=meta, human=_human(piece), robot=None, grid=grid, cloud=None))
-            ids.append(seq_id)
         builder.add_split(by_sequence(ids))
     return ImportReport(
         path=out,

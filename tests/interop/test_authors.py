@@ -159,3 +159,9 @@ def test_export_refuses_a_protocol_with_other_windows(sim_dataset: Path, tmp_pat
     result = invoke("export", "authors", sim_dataset, "--protocol", protocol, "-o", tmp_path / "out")
     assert result.exit_code == 2 and "10 + 20 frame windows; the authors' loader reads 15 + 15" in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_export_of_a_set_the_split_lacks_is_refused(sim_dataset: Path, tmp_path: Path) -> None:
+    result = invoke("export", "authors", sim_dataset, "--set", "holdout", "-o", tmp_path / "out")
+    assert result.exit_code == 2 and "split 'default' has no set 'holdout' (has train, val, test)" in result.output
+    assert not (tmp_path / "out").exists()

@@ -181,3 +181,14 @@ def test_map_image_without_its_geometry_is_refused(eth: tuple[Path, dict[int, np
     result = invoke("import", "tracks", eth[0], "--map-image", plan, "-o", tmp_path / "out")
     assert result.exit_code == 2 and "needs --resolution and --origin" in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_two_files_of_one_name_are_refused_before_anything_is_written(
+    eth: tuple[Path, dict[int, np.ndarray]], tmp_path: Path
+) -> None:
+    other = tmp_path / "b" / eth[0].name
+    other.parent.mkdir()
+    other.write_bytes(eth[0].read_bytes())
+    result = invoke("import", "tracks", eth[0], other, "-o", tmp_path / "out")
+    assert result.exit_code == 2 and "two tracks make sequence id 'biwi_eth_1'" in result.output
+    assert not (tmp_path / "out").exists()
