@@ -444,20 +444,34 @@ def _read_image(path: Path) -> NDArrayU8:
     return np.asarray(img, dtype=np.uint8)
 
 
-def person_mask(ids: np.ndarray, joints_2d: NDArrayF64) -> NDArrayBool:
-    """(H, W) mask of the person: the id seen most under its projected joints, dilated by one pixel.
+_JOINT_SEEN_M: Final = 0.3  # a joint is seen where the depth at its pixel is this close to its own depth
 
-    Returns an empty mask when no joint falls in the image.
+
+def person_mask(ids: np.ndarray, joints_2d: NDArrayF64, joints_z_m: NDArrayF64, depth_m: NDArrayF32) -> NDArrayBool:
+    """(H, W) mask of the person: the id seen most at the pixels of its visible joints, dilated by one pixel.
+
+    Only joints whose pixel's depth is their own camera-frame depth count, so a person behind a wall does not
+    mask the wall (the released tools read the id under the head, whatever covers it).
+
+    Args:
+        ids: (H, W) object ids.
+        joints_2d: (21, 2) the joints' pixels.
+        joints_z_m: (21,) the joints' camera-frame z, metres.
+        depth_m: (H, W) the decoded depth, metres.
+
+    Returns:
+        The mask; empty when no joint is seen.
     """
     import cv2
 
     h, w = ids.shape
     uv = np.rint(joints_2d).astype(np.int64)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    if not inside.any():
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (joints_z_m > 0)
+    u, v = uv[inside, 0], uv[inside, 1]
+    seen = np.abs(depth_m[v, u] - joints_z_m[inside]) < _JOINT_SEEN_M
+    if not seen.any():
         return np.zeros((h, w), dtype=bool)
-    under = ids[uv[inside, 1], uv[inside, 0]]
-    values, counts = np.unique(under, return_counts=True)
+    values, counts = np.unique(ids[v[seen], u[seen]], return_counts=True)
     mask = (ids == values[np.argmax(counts)]).astype(np.uint8)
     return np.asarray(cv2.dilate(mask, np.ones((3, 3), np.uint8)), dtype=bool)  # id edges are antialiased
 
@@ -475,7 +489,8 @@ def _depth_frames(
         depth_m = decode_depth(_read_image(png), float(clips.near_m[i]), float(clips.far_m[i]))
         id_png = folder / f"{i:05d}_id.png"
         if id_png.is_file():
-            depth_m[person_mask(decode_ids(_read_image(id_png)), frames.joints_2d[i])] = 0.0
+            ids = decode_ids(_read_image(id_png))
+            depth_m[person_mask(ids, frames.joints_2d[i], frames.joints_3d_cam[i, :, 2], depth_m)] = 0.0
         jpg = folder / f"{i:05d}.jpg"
         rgb = _read_image(jpg)[..., ::-1] if jpg.is_file() else None
         h, w = depth_m.shape

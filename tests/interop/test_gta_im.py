@@ -24,6 +24,7 @@ from realim.interop.gta_im import (
     GtaFrameImages,
     GtaImportParams,
     import_gta_im,
+    person_mask,
     rotation_of_cam_rot,
     write_gta_im,
 )
@@ -150,6 +151,18 @@ def test_depth_and_id_pngs_decode_with_gta_ims_own_formulas(truth: Truth) -> Non
     assert ids is not None
     ids = np.concatenate([ids, np.zeros_like(ids[..., :1])], axis=2).view(np.uint32)[..., 0]
     assert np.array_equal(ids == PERSON_ID, truth.person[i]) and truth.person[i].sum() > 50
+
+
+def test_the_person_is_the_id_at_its_visible_joints() -> None:
+    ids = np.full((40, 60), BUILDING_ID, dtype=np.uint32)
+    ids[10:30, 20:30] = PERSON_ID
+    depth = np.where(ids == PERSON_ID, 2.0, 5.0).astype(np.float32)
+    uv = np.array([[25.0, 12.0], [24.0, 20.0], [26.0, 28.0], [45.0, 20.0]])  # three on the body, one off it
+    z_m = np.array([2.05, 1.9, 2.1, 2.0])  # the fourth is behind the wall at its pixel
+    mask = person_mask(ids, uv, z_m, depth)
+    assert mask[10:30, 20:30].all() and mask.sum() == 22 * 12  # the person, dilated by a pixel
+    behind = np.where(ids == PERSON_ID, 1.0, 5.0).astype(np.float32)  # something nearer covers the person
+    assert not person_mask(ids, uv, z_m, behind).any()
 
 
 def test_import_recovers_the_joints_exactly(truth: Truth, imported: Path) -> None:
