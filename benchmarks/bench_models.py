@@ -1,24 +1,29 @@
 """The reference models: inference latency and throughput, and their results in the paper's Table II layout.
 
 Run:
-    .venv/bin/python -m benchmarks.bench_models latency
-    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/
+    .venv/bin/python -m benchmarks.bench_models latency [--out runs/results/latency.json]
+    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/ [--out FILE.json]
+    .venv/bin/python -m benchmarks.bench_models show FILE.json
 
 `latency` times one forecast (batch 1: PathNet + PoseNet, heatmaps and soft-argmax included, in inference
-mode, from actor-frame inputs; building the local map is not included) on one core and one torch thread, for the
-`compact` and the `paper` sizes in the same run, and the batch-64 throughput; all medians, the batch-1 figure
+mode, from actor-frame inputs; building the local map is not included) on one core and one torch thread, for
+`compact` as trained and as the inference copy prediction uses (batch norms folded), alternately in the same
+run, and `paper`'s inference copy, and the batch-64 throughput; all medians, the batch-1 figure
 as wall time and as the process's CPU time (which the other jobs of a shared machine inflate less).
 `table` predicts and scores, on the split's test set, the baselines and every checkpoint found in the folder
 under the names docs/models.md trains them to (rows whose checkpoint is missing are skipped), for all windows,
-the windows whose future turns, and (Sim-IM) the turns within 2 m of a junction.
+the windows whose future turns, and (Sim-IM) the turns within 2 m of a junction; `--out` stores them and
+`show` prints a stored file again (docs/models.md's tables are that output).
 """
 
 import argparse
 import functools
+import json
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -29,6 +34,7 @@ from realim.benchmark.prediction import Prediction
 from realim.benchmark.protocol import Protocol, load_protocol
 from realim.benchmark.score import ScoreRecord, Truth, load_truth, score_prediction
 from realim.format.dataset import DatasetReader, open_dataset
+from realim.io import atomic_file
 from realim.models.baselines import predict_baseline
 from realim.models.config import ModelKind, load_config
 from realim.models.evaluation import near_places, subset, turning_windows
@@ -45,6 +51,7 @@ ROWS: tuple[tuple[str, str, MapVariant | None], ...] = (
     ("Kalman", "kalman", None),
     ("PathNet+TR", "pathnet-tr-compact.pt", None),
     ("PathNet+GRU", "pathnet-gru-compact.pt", None),
+    ("PathNet+GRU, one-hot labels (shipped before issue 12)", "pathnet-gru-compact-onehot.pt", None),
     ("PathNet (partial), trained so", "pathnet-gru-compact-partial-map.pt", None),
     ("PathNet (unknown), trained so", "pathnet-gru-compact-unknown-map.pt", None),
     ("PathNet (partial), at test only", "pathnet-gru-compact.pt", MapVariant.PARTIAL),
@@ -85,26 +92,55 @@ def _wall_and_cpu(fn: Callable[[], object], repeats: int) -> tuple[float, float]
     return statistics.median(wall), statistics.median(cpu)
 
 
-def latency() -> None:
-    """Print batch-1 latency of both sizes and batch-64 throughput, one core, one torch thread."""
+def latency(out: Path | None) -> None:
+    """Print (and store as JSON) batch-1 latency and batch-64 throughput, one core, one torch thread.
+
+    `compact` as trained and as its inference copy (`Forecaster.for_inference`: batch norms folded), timed
+    alternately in the same run so both see the same machine; `paper` as its inference copy.
+    """
     core = pin_one_core()
     torch.set_num_threads(1)
     print(f"one core (#{core}), torch {torch.__version__}, {torch.get_num_threads()} thread\n")
     print("| model | parameters | batch 1, wall ms per forecast | batch 1, CPU ms | batch 64, forecasts/s |")
     print("|---|---|---|---|---|")
-    times = {}
-    for config, reps in (("compact", 300), ("paper", 5)):
-        model = _forecaster(config)
-        one, many = _inputs(1), _inputs(64)
-        with torch.inference_mode():
+    plain = _forecaster("compact")
+    rows: dict[str, tuple[Forecaster, int]] = {
+        "compact, as trained": (plain, 300),
+        "compact, inference copy": (plain.for_inference(), 300),
+    }
+    times: dict[str, dict[str, list[float]]] = {label: {"wall": [], "cpu": []} for label in rows}
+    one, many = _inputs(1), _inputs(64)
+    with torch.inference_mode():
+        for model, _ in rows.values():
             model(*one)  # warm-up
-            t1, cpu1 = _wall_and_cpu(functools.partial(model, *one), reps)
+        for _ in range(2):  # alternate, so a change in the machine's load hits both
+            for label, (model, reps) in rows.items():
+                t1, cpu1 = _wall_and_cpu(functools.partial(model, *one), reps // 2)
+                times[label]["wall"].append(t1)
+                times[label]["cpu"].append(cpu1)
+        paper_trained = _forecaster("paper")
+        paper = paper_trained.for_inference()
+        paper_params = count_parameters(paper_trained)
+        del paper_trained
+        rows["paper, inference copy"] = (paper, 5)
+        paper(*one)
+        t1, cpu1 = _wall_and_cpu(functools.partial(paper, *one), 5)
+        times["paper, inference copy"] = {"wall": [t1], "cpu": [cpu1]}
+        record: dict[str, dict[str, float]] = {}
+        for label, (model, reps) in rows.items():
             t64, _ = median_time(functools.partial(model, *many), max(3, reps // 20))
-        times[config] = t1
-        cells = f"{count_parameters(model):,} | {t1 * 1e3:.2f} | {cpu1 * 1e3:.2f} | {64 / t64:,.0f}"
-        print(f"| PathNet+GRU {config} | {cells} |")
-        del model
-    print(f"\npaper / compact latency: {times['paper'] / times['compact']:.0f}x")
+            wall, cpu = statistics.median(times[label]["wall"]), statistics.median(times[label]["cpu"])
+            params = count_parameters(plain) if label.startswith("compact") else paper_params  # as trained
+            record[label] = {"parameters": params, "wall_ms": 1e3 * wall, "cpu_ms": 1e3 * cpu,
+                             "forecasts_per_s_batch64": 64 / t64}  # fmt: skip
+            cells = f"{params:,} | {wall * 1e3:.2f} | {cpu * 1e3:.2f} | {64 / t64:,.0f}"
+            print(f"| PathNet+GRU {label} | {cells} |")
+    ratio = record["paper, inference copy"]["wall_ms"] / record["compact, inference copy"]["wall_ms"]
+    print(f"\npaper / compact latency (inference copies): {ratio:.0f}x")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_file(out) as tmp:
+            tmp.write_text(json.dumps({"torch": torch.__version__, "core": core, "rows": record}, indent=1) + "\n")
 
 
 def _junctions(dataset: DatasetReader, truth: Truth) -> np.ndarray | None:
@@ -140,8 +176,9 @@ def _row(label: str, result: ScoreRecord, labels: tuple[str, ...]) -> str:
     return f"| {label} | " + " | ".join(cells) + f" | {result['collision_rate']['prediction']:.1%} |"
 
 
-def table(dataset: Path, folder: Path, split: str, protocol_name: str) -> None:
-    """Print the results tables: all test windows, turning windows, turns at junctions."""
+def table(dataset: Path, folder: Path, split: str, protocol_name: str, out: Path | None) -> None:
+    """Print (and store as JSON, `show` prints it again) the results tables: all test windows, turning windows,
+    turns at junctions."""
     protocol = load_protocol(protocol_name)
     ds = open_dataset(dataset)
     truth = load_truth(ds, split, "test", protocol)
@@ -164,29 +201,55 @@ def table(dataset: Path, folder: Path, split: str, protocol_name: str) -> None:
             result = score_prediction(*subset(pred, truth, mask), protocol, bootstrap_rounds=1)
             rows[name].append(_row(label, result, labels))
     head = "| method | " + " | ".join([f"path {k}" for k in labels] + [f"pose {k}" for k in labels])
-    for name, lines in rows.items():
-        n = int(subsets[name].sum())
-        print(f"\n{split} split, test set ({', '.join(truth.index.sequence_ids)}), {name}: {n} windows, "
-              f"protocol {protocol.name}, mm\n")  # fmt: skip
-        print(head + " | collisions |")
-        print("|---" * (2 * len(labels) + 2) + "|")
-        print("\n".join(lines))
+    record = {
+        "tables": [
+            {
+                "title": f"{split} split, test set ({', '.join(truth.index.sequence_ids)}), {name}: "
+                f"{int(subsets[name].sum())} windows, protocol {protocol.name}, mm",
+                "header": head + " | collisions |",
+                "columns": 2 * len(labels) + 2,
+                "rows": lines,
+            }
+            for name, lines in rows.items()
+        ]
+    }
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_file(out) as tmp:
+            tmp.write_text(json.dumps(record, indent=1) + "\n")
+    show(record)
+
+
+def show(record: dict[str, Any]) -> None:
+    """Print stored results tables (what `table --out` wrote)."""
+    for t in record["tables"]:
+        print(f"\n{t['title']}\n")
+        print(t["header"])
+        print("|---" * t["columns"] + "|")
+        print("\n".join(t["rows"]))
 
 
 def main() -> None:
-    """Dispatch to `latency` or `table`."""
+    """Dispatch to `latency`, `table` or `show`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
-    sub.add_parser("latency")
+    lat = sub.add_parser("latency")
+    lat.add_argument("--out", type=Path, help="store the figures (JSON)")
     t = sub.add_parser("table")
     t.add_argument("--dataset", type=Path, required=True)
     t.add_argument("--checkpoints", type=Path, required=True, help="folder of the trained checkpoints")
     t.add_argument("--split", default="default")
     t.add_argument("--protocol", default="realim-v1")
+    t.add_argument("--out", type=Path, help="store the tables (JSON)")
+    sh = sub.add_parser("show")
+    sh.add_argument("file", type=Path, help="a file `table --out` stored")
     args = parser.parse_args()
-    run: Callable[[], None] = latency if args.what == "latency" else (
-        lambda: table(args.dataset, args.checkpoints, args.split, args.protocol))  # fmt: skip
-    run()
+    if args.what == "latency":
+        latency(args.out)
+    elif args.what == "table":
+        table(args.dataset, args.checkpoints, args.split, args.protocol, args.out)
+    else:
+        show(json.loads(args.file.read_text()))
 
 
 if __name__ == "__main__":
