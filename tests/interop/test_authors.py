@@ -34,8 +34,10 @@ def exported(sim_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
 
 
 def authors_items(path: Path) -> list[dict[str, np.ndarray]]:
-    """What their loader makes of one file: np.load(allow_pickle=True), items fidx = 0 ... T - 30."""
-    data = np.load(path, allow_pickle=True)
+    """What their loader makes of one file: np.load(allow_pickle=True), read into memory once, items fidx = 0 ...
+    T - 30."""
+    with np.load(path, allow_pickle=True) as npz:
+        data = {key: npz[key] for key in npz.files}
     n_frames = data["joints"].shape[0]
     items = []
     for fidx in range(n_frames - 29):
