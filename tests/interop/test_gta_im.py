@@ -17,19 +17,20 @@ from click.testing import CliRunner
 from realim.cli import cli
 from realim.format.camera import PinholeCamera
 from realim.format.dataset import open_dataset
-from realim.format.maps import FREE, OCCUPIED
+from realim.format.maps import FREE, OCCUPIED, OccupancyGrid
 from realim.format.skeleton import ROOT, Joint
 from realim.interop.gta_im import (
     GTA_TO_REALIM,
     GtaFrameImages,
     GtaImportParams,
+    decode_depth,
     import_gta_im,
     person_mask,
     rotation_of_cam_rot,
     write_gta_im,
 )
 from realim.sim.actor import mean_body
-from realim.sim.building import default_building
+from realim.sim.building import Building, default_building
 from realim.sim.gait import pose_walk
 from realim.sim.sensors import DepthNoise, SceneRenderer, body_capsules, camera_rays
 from realim.sim.walker import simulate_walk
@@ -40,6 +41,7 @@ K = np.array([[F_PX, 0.0, W / 2], [0.0, F_PX, H / 2], [0.0, 0.0, 1.0]])
 RATE_HZ, SECONDS, LAG = 5.0, 16.0, 8  # the camera follows the walk 8 frames (1.6 s) behind the person
 NEAR_M, FAR_M = 0.15, 800.0
 PERSON_ID, BUILDING_ID = 0x1A2B3C, 7  # an id using all three bytes of the _id.png encoding
+SEQ = "2020-06-04-23-08-16"  # GTA-IM names sequences by their recording time
 NO_IMAGES = 6  # this frame has no image files (the importer fuses the frames that exist)
 
 
@@ -91,14 +93,16 @@ class Truth:
 
 @pytest.fixture(scope="module")
 def truth(tmp_path_factory: pytest.TempPathFactory) -> Truth:
-    return Truth(tmp_path_factory.mktemp("gta") / "2020-06-04-23-08-16")
+    return Truth(tmp_path_factory.mktemp("gta") / SEQ)
+
+
+PARAMS = GtaImportParams(rate_hz=RATE_HZ, frame_step=2, decimation=1, voxel_m=0.03, cell_m=0.1)
 
 
 @pytest.fixture(scope="module")
 def imported(truth: Truth, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("imported") / "gta"
-    params = GtaImportParams(rate_hz=RATE_HZ, frame_step=2, decimation=1, voxel_m=0.03, cell_m=0.1)
-    import_gta_im([truth.folder], out, params)
+    import_gta_im([truth.folder], out, PARAMS)
     return out
 
 
@@ -166,7 +170,7 @@ def test_the_person_is_the_id_at_its_visible_joints() -> None:
 
 
 def test_import_recovers_the_joints_exactly(truth: Truth, imported: Path) -> None:
-    seq = open_dataset(imported).sequence("2020-06-04-23-08-16")
+    seq = open_dataset(imported).sequence(SEQ)
     meta = seq.meta
     present = sorted(int(j) for j in GTA_TO_REALIM.values())
     assert list(meta.joints_present) == present
@@ -179,18 +183,31 @@ def test_import_recovers_the_joints_exactly(truth: Truth, imported: Path) -> Non
     assert not seq.has_robot
 
 
-def test_the_cloud_lies_on_the_building_without_the_person(truth: Truth, imported: Path) -> None:
+def mesh_distance_m(building: Building, points_m: np.ndarray) -> np.ndarray:
+    """(P,) distance of each point to the building's mesh, metres."""
     import open3d as o3d
 
-    seq = open_dataset(imported).sequence("2020-06-04-23-08-16")
-    pts = seq.cloud.points_map
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
-        o3d.core.Tensor.from_numpy(np.asarray(truth.building.mesh.vertices, np.float32)),
-        o3d.core.Tensor.from_numpy(np.asarray(truth.building.mesh.faces, np.uint32)),
+        o3d.core.Tensor.from_numpy(np.asarray(building.mesh.vertices, np.float32)),
+        o3d.core.Tensor.from_numpy(np.asarray(building.mesh.faces, np.uint32)),
     )
-    dist_m = scene.compute_distance(o3d.core.Tensor.from_numpy(pts.astype(np.float32))).numpy()
-    assert pts.shape[0] > 2000
+    return np.asarray(scene.compute_distance(o3d.core.Tensor.from_numpy(points_m.astype(np.float32))).numpy())
+
+
+def distance_to_truth_m(grid: OccupancyGrid, true: OccupancyGrid, value: int) -> np.ndarray:
+    """For each cell of `grid` holding `value`: the distance from its centre to a truth cell holding it, m."""
+    rows, cols = np.nonzero(grid.data == value)
+    xy = np.column_stack([cols + 0.5, rows + 0.5]) * grid.resolution_m + grid.origin_xy_m
+    ij = np.floor((xy[:, ::-1] - true.origin_xy_m[::-1]) / true.resolution_m).astype(int)
+    away = (true.data != value).astype(np.uint8)
+    return np.asarray(cv2.distanceTransform(away, cv2.DIST_L2, 5)[ij[:, 0], ij[:, 1]] * true.resolution_m)
+
+
+def test_the_cloud_lies_on_the_building_without_the_person(truth: Truth, imported: Path) -> None:
+    seq = open_dataset(imported).sequence(SEQ)
+    dist_m = mesh_distance_m(truth.building, seq.cloud.points_map)
+    assert dist_m.size > 2000
     # voxel means of a 3 cm grid sit on planar surfaces (measured p99 1.3 mm), off them only at edges and
     # corners (max 12 mm); a person point left in would sit a body radius off any surface
     assert np.quantile(dist_m, 0.99) < 0.005 and dist_m.max() < 0.03
@@ -202,17 +219,8 @@ def test_the_cloud_lies_on_the_building_without_the_person(truth: Truth, importe
 def test_the_map_agrees_with_the_truth_grid(truth: Truth, imported: Path) -> None:
     """Every cell the import calls occupied lies within one of its cells of a truth wall, every free cell
     within one of its cells of truth floor (the truth grid has 5 cm cells, the import 10 cm ones)."""
-    seq = open_dataset(imported).sequence("2020-06-04-23-08-16")
-    grid, true = seq.grid, truth.building.grid
-
-    def distance_to_m(value: int, cells: np.ndarray) -> np.ndarray:
-        rows, cols = np.nonzero(cells)
-        xy = np.column_stack([cols + 0.5, rows + 0.5]) * grid.resolution_m + grid.origin_xy_m
-        ij = np.floor((xy[:, ::-1] - true.origin_xy_m[::-1]) / true.resolution_m).astype(int)
-        away = (true.data != value).astype(np.uint8)
-        return np.asarray(cv2.distanceTransform(away, cv2.DIST_L2, 5)[ij[:, 0], ij[:, 1]] * true.resolution_m)
-
-    occ_m, free_m = distance_to_m(OCCUPIED, grid.data == OCCUPIED), distance_to_m(FREE, grid.data == FREE)
+    grid, true = open_dataset(imported).sequence(SEQ).grid, truth.building.grid
+    occ_m, free_m = distance_to_truth_m(grid, true, OCCUPIED), distance_to_truth_m(grid, true, FREE)
     assert occ_m.size > 300 and free_m.size > 1000
     one_cell_m = grid.resolution_m + true.resolution_m / 2
     assert occ_m.max() <= one_cell_m and np.quantile(occ_m, 0.9) <= grid.resolution_m / 2 + 0.03
@@ -297,5 +305,39 @@ def test_the_cli_imports_and_says_what_it_made(truth: Truth, tmp_path: Path) -> 
         cli, ["import", "gta-im", str(truth.folder), "-o", str(out), "--rate", "5", "--frame-step", "8"]
     )
     assert result.exit_code == 0, result.output
-    assert "1 sequence(s)" in result.output and open_dataset(out).sequence_ids == ["2020-06-04-23-08-16"]
+    assert "1 sequence(s)" in result.output and open_dataset(out).sequence_ids == [SEQ]
     assert CliRunner().invoke(cli, ["validate", str(out)]).exit_code == 0
+
+
+def print_figures(folder: Path) -> None:
+    """The figures docs/interop.md quotes: `python tests/interop/test_gta_im.py` (a scratch folder)."""
+    import time
+
+    truth = Truth(folder / SEQ)
+    t0 = time.perf_counter()
+    import_gta_im([truth.folder], folder / "gta", PARAMS)
+    seq = open_dataset(folder / "gta").sequence(SEQ)
+    print(f"import {time.perf_counter() - t0:.2f} s, {truth.joints.shape[0]} frames of {W} x {H}")
+    present = list(seq.meta.joints_present)
+    print(f"joints max |err| {np.abs(seq.human.joints_map[:, present] - truth.joints[:, present]).max():.2g} m")
+    err_m = []
+    for i, z in truth.depth.items():
+        depth = decode_depth(np.asarray(cv2.imread(str(truth.folder / f"{i:05d}.png")), np.uint8), NEAR_M, FAR_M)
+        near = np.isfinite(z) & (z < 10)
+        err_m.append(np.abs(depth[near] - z[near]))
+    q = np.quantile(np.concatenate(err_m), [0.5, 0.99, 1.0]) * 1000
+    print(f"depth decoded within 10 m: median {q[0]:.2f} mm, p99 {q[1]:.2f} mm, max {q[2]:.2f} mm")
+    dist_m = mesh_distance_m(truth.building, seq.cloud.points_map)
+    q = np.quantile(dist_m, [0.5, 0.99, 1.0]) * 1000
+    print(f"cloud {dist_m.size} points to the mesh: median {q[0]:.1f} mm, p99 {q[1]:.1f} mm, max {q[2]:.1f} mm")
+    print(f"floor z {seq.manifest['report']['import']['gta_im']['floor_z_m']} m")
+    for name, value in (("occupied", OCCUPIED), ("free", FREE)):
+        d_m = distance_to_truth_m(seq.grid, truth.building.grid, value)
+        print(f"{d_m.size} {name} cells: {np.mean(d_m == 0):.3f} on a truth {name} cell, max {d_m.max():.3f} m off")
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        print_figures(Path(scratch))
