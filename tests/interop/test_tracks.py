@@ -2,6 +2,7 @@
 view; malformed input refused with one line and nothing written."""
 
 import json
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ from realim.format.dataset import open_dataset
 from realim.format.maps import OccupancyGrid, write_map
 from realim.format.sequence import Part
 from realim.format.skeleton import ROOT
+from realim.viewer.app import ViewerConfig, open_viewer
+from realim.viewer.probe import Probe, nodes_added
 from realim.viewer.source import load_view
 
 FPS = 25.0  # ETH/UCY annotate every 10th frame of 25 fps video: 2.5 Hz
@@ -192,3 +195,25 @@ def test_two_files_of_one_name_are_refused_before_anything_is_written(
     result = invoke("import", "tracks", eth[0], other, "-o", tmp_path / "out")
     assert result.exit_code == 2 and "two tracks make sequence id 'biwi_eth_1'" in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_the_viewer_serves_an_imported_dataset(eth: tuple[Path, dict[int, np.ndarray]], tmp_path: Path) -> None:
+    out = tmp_path / "eth"
+    assert invoke("import", "tracks", eth[0], "--time-scale", 1 / FPS, "-o", out).exit_code == 0
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    app = open_viewer(ViewerConfig(path=out, port=port))
+    try:
+        with Probe.open(app.url) as probe:
+            probe.receive()
+            nodes = nodes_added(probe.messages)
+    finally:
+        app.stop()
+    assert nodes["/map/cloud"]["props"]["points"].size == 0  # no cloud
+    assert nodes["/map/robot_path"]["props"]["points"].size == 0  # no robot
+    # the person's path is the first sequence's root track
+    path_xyz = np.asarray(nodes["/map/person_path"]["props"]["points"]).reshape(-1, 3)
+    root = open_dataset(out).sequence("biwi_eth_1").human.root_map
+    assert path_xyz.shape[0] >= root.shape[0]
+    assert np.abs(path_xyz[:, None, :] - root[None]).max(-1).min(-1).max() < 1e-4
