@@ -79,6 +79,7 @@ def test_exported_files_load_as_the_authors_loader_reads_them_and_match_realims_
             assert item["pose_hist"].shape == (15, 18, 3) and item["occ"].shape == (1, SIZE, SIZE, 1)
             np.testing.assert_allclose(item["mat"], batch.T_map_actor[0], atol=1e-9)
             np.testing.assert_allclose(item["pose_hist"], batch.history_actor[0], atol=1e-5)
+            assert batch.future_actor is not None
             np.testing.assert_allclose(item["pose_fut"], batch.future_actor[0], atol=1e-5)
             np.testing.assert_array_equal(item["occ"][0, :, :, 0], batch.local_map[0])
             # actor frame: x along the heading, origin the last history root
@@ -108,7 +109,8 @@ def test_heatmaps_are_the_authors_encodings(exported: Path) -> None:
     # row = actor y, column = actor x: a point at (x, y) = (1.0, -2.0) lands in column 25, row 10
     one = binary_maps(np.array([1.0, -2.0]), SIZE, EXTENT_M)
     assert np.argwhere(one == 1).tolist() == [[10, 25]]
-    assert np.unravel_index(gaussian_maps(np.array([1.05, -1.95]), SIZE, EXTENT_M).argmax(), (SIZE, SIZE)) == (10, 25)
+    peak = np.unravel_index(gaussian_maps(np.array([1.05, -1.95]), SIZE, EXTENT_M).argmax(), (SIZE, SIZE))
+    assert [int(i) for i in peak] == [10, 25]
 
 
 def test_import_gives_back_the_joints_and_the_cloud(sim_dataset: Path, exported: Path, tmp_path: Path) -> None:
