@@ -28,6 +28,7 @@ import gzip
 import io
 import pickle
 import re
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -156,14 +157,18 @@ def read_info_npz(path: Path) -> GtaFrames:
         msg = f"{path}: file is missing; a GTA-IM sequence folder holds info_frames.npz"
         raise FormatError(msg)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with path.open("rb") as fh:  # our handle: np.load leaks its own when the zip is broken
+            z = np.load(fh, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                msg = f"{path}: a single .npy array, not GTA-IM's npz of {', '.join(_NPZ_SHAPES)}"
+                raise FormatError(msg)
             missing = [k for k in _NPZ_SHAPES if k not in z.files]
             if missing:
                 have = ", ".join(_NPZ_SHAPES)
                 msg = f"{path}: key(s) {', '.join(missing)} missing; GTA-IM's info_frames.npz has {have}"
                 raise FormatError(msg)
             arrays = {k: np.asarray(z[k]) for k in _NPZ_SHAPES}
-    except (OSError, ValueError, EOFError) as err:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
         msg = f"{path}: not a readable npz of numeric arrays ({err}); re-download the sequence"
         raise FormatError(msg) from err
     n = arrays["joints_3d_world"].shape[0] if arrays["joints_3d_world"].ndim else 0

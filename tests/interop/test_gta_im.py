@@ -263,6 +263,11 @@ class Evil:
 
 def _broken_copy(truth: Truth, tmp_path: Path, how: str) -> Path:
     folder = _linked_copy(truth, tmp_path)
+    if how == "truncated":
+        raw = (truth.folder / "info_frames.npz").read_bytes()
+        (folder / "info_frames.npz").unlink()
+        (folder / "info_frames.npz").write_bytes(raw[: len(raw) // 2])
+        return folder
     if how == "pickle":
         (folder / "info_frames.pickle").unlink()
         (folder / "info_frames.pickle").write_bytes(pickle.dumps([Evil()]))
@@ -287,6 +292,7 @@ def _broken_copy(truth: Truth, tmp_path: Path, how: str) -> Path:
         ("shape", "'joints_3d_world' has shape (80, 18, 3), expected (80, 21, 3)"),
         ("transposed", "transpose world2cam_trans"),
         ("pickle", "builtins.print"),
+        ("truncated", "not a readable npz"),
     ],
 )
 def test_malformed_input_is_refused_with_one_line(truth: Truth, tmp_path: Path, how: str, says: str) -> None:
