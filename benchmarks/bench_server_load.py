@@ -22,6 +22,7 @@ event. Client and server share the machine's cores.
 
 import argparse
 import contextlib
+import os
 import random
 import sys
 import tempfile
@@ -224,6 +225,12 @@ def scored_per_minute(db: Database) -> float:
     return float((len(at) - 1) / (at[-1] - at[0]).total_seconds() * 60.0)
 
 
+def cpu_s(pid: int) -> float:
+    """CPU time (user + system) a process has used so far, seconds (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _p(values: list[float], q: float) -> float:
     return sorted(values)[max(0, round(q * len(values)) - 1)] if values else float("nan")
 
@@ -251,9 +258,11 @@ def _one(dataset: Path, root: Path, database: str | None, workers: int, args: ar
     site, tokens = make_site(root / "site", dataset, args.teams, database=database, followahead=args.followahead)
     files = variants(dataset, root.parent / "files", args.teams * args.files)
     served = spawn(site.root, workers=workers, poll_s=0.05)
+    cpu0 = cpu_s(served.process.pid)
     try:
         run = drive(served.url, tokens, files, per_team=args.files, readers=args.readers, think_s=args.think_s,
                     timeout_s=args.timeout_s)  # fmt: skip
+        web_cpu = cpu_s(served.process.pid) - cpu0  # the web process alone (its workers are other processes)
     finally:
         served.stop()
     db = site.database()
@@ -263,14 +272,18 @@ def _one(dataset: Path, root: Path, database: str | None, workers: int, args: ar
     finally:
         db.dispose()
     if problems:
-        raise SystemExit("load check failed:\n" + "\n".join(problems[:20]))
+        log = (site.logs_dir / "server.log").read_text(encoding="utf-8", errors="replace").splitlines()
+        errors = [line for line in log if "Error" in line or "error" in line][-10:]
+        raise SystemExit("load check failed:\n" + "\n".join([*problems[:20], "server.log:", *errors]))
     up = [u.latency_s * 1e3 for u in run.uploads]
     board = [t * 1e3 for t in run.board_s]
     accepted = sum(u.status == 202 for u in run.uploads)
     return (f"{workers} worker(s): {accepted} accepted / {len(up) - accepted} refused (429), none lost or scored "
             f"twice, no 5xx; upload p50 {_p(up, 0.5):.0f} ms, p95 {_p(up, 0.95):.0f} ms; board p50 "
             f"{_p(board, 0.5):.0f} ms, p95 {_p(board, 0.95):.0f} ms ({len(board)} reads); scored {rate:.1f} per "
-            f"minute; {run.wall_s:.0f} s in all")  # fmt: skip
+            f"minute; {run.wall_s:.0f} s in all, the web process's CPU {web_cpu:.1f} s "
+            f"({web_cpu / (len(up) + len(board)) * 1e3:.1f} ms per request); load average "
+            f"{os.getloadavg()[0]:.0f}")  # fmt: skip
 
 
 def main() -> None:

@@ -259,13 +259,18 @@ async def submit(
     idempotency_key: Annotated[str | None, Header(max_length=128)] = None,
 ) -> JSONResponse:
     """Validate the file as `realim score` does and queue it; refusals cost no quota and store nothing."""
-    p = ctx.phase(phase)
-    now = utcnow()
-    check_open(p, now)
-    with ctx.db.session() as session:
-        left = quota(session, p, caller.team_id, now)
-    if idempotency_key is None:
-        check_quota(left)  # early, before reading the body; checked again with the insert
+
+    def early() -> Phase:  # before the body is read (in a thread: the event loop never waits for the database)
+        p = ctx.phase(phase)
+        now = utcnow()
+        check_open(p, now)
+        with ctx.db.session() as session:
+            left = quota(session, p, caller.team_id, now)
+        if idempotency_key is None:
+            check_quota(left)  # checked again with the insert
+        return p
+
+    p = await run_in_threadpool(early)
     phase_set = await run_in_threadpool(ctx.phase_set, p)
     cap = p.max_upload_mb << 20
     length = request.headers.get("content-length", "")

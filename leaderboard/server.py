@@ -17,6 +17,7 @@ from http import HTTPStatus
 from pathlib import Path
 from typing import Any
 
+import anyio.to_thread
 import httpx
 import uvicorn
 from fastapi import FastAPI, Request
@@ -35,6 +36,7 @@ from realim.leaderboard.store import Store
 from realim.leaderboard.web import Context
 
 __all__ = [
+    "HANDLER_THREADS",
     "Echo",
     "ServeOptions",
     "Spawned",
@@ -48,6 +50,10 @@ __all__ = [
 ]
 
 Echo = Callable[[str], None]
+# Threads for the request handlers: fewer than the database engine's pooled connections (SQLAlchemy's default
+# pool: 5 kept + 10 overflow), so a burst of requests waits for a thread, for as long as it takes, instead of a
+# thread waiting past the pool's 30 s timeout for a connection (which the client would see as a 500).
+HANDLER_THREADS = 14
 
 
 def create_app(site: Site) -> FastAPI:
@@ -55,6 +61,7 @@ def create_app(site: Site) -> FastAPI:
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        anyio.to_thread.current_default_thread_limiter().total_tokens = HANDLER_THREADS  # this event loop's pool
         yield
         ctx.db.dispose()
 
