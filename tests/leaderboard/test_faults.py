@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -449,25 +450,29 @@ def test_a_stored_file_whose_bytes_changed_is_marked_error_at_once_reported_and_
 
 
 _HOLDER = """
-import sqlite3, sys, time
+import os, sqlite3, sys, time
 conn = sqlite3.connect(sys.argv[1], isolation_level=None, timeout=60)
-hold_s, rounds = float(sys.argv[2]), int(sys.argv[3])
+hold_s, rounds, release = float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 for _ in range(rounds):
     conn.execute("BEGIN IMMEDIATE")
     conn.execute("CREATE TABLE IF NOT EXISTS holder (at REAL)")
     conn.execute("INSERT INTO holder VALUES (?)", (time.time(),))
     print("held", flush=True)
     time.sleep(hold_s)
+    while release and not os.path.exists(release):
+        time.sleep(0.02)
     conn.execute("COMMIT")
     time.sleep(0.01)
 """
 
 
-def _hold_lock(db_file: Path, hold_s: float, rounds: int = 1, *, wait: bool = True) -> subprocess.Popen[str]:
-    """A real concurrent writer: another process that holds SQLite's write lock `hold_s` at a time, `rounds` times
-    (returns once it holds the lock the first time, if `wait`)."""
-    proc = subprocess.Popen([sys.executable, "-c", _HOLDER, str(db_file), str(hold_s), str(rounds)],
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+def _hold_lock(
+    db_file: Path, hold_s: float, rounds: int = 1, *, wait: bool = True, release: Path | None = None
+) -> subprocess.Popen[str]:
+    """A real concurrent writer: another process that holds SQLite's write lock `hold_s` at a time (and then until
+    the file `release` exists, if given), `rounds` times; returns once it first holds the lock, if `wait`."""
+    proc = subprocess.Popen([sys.executable, "-c", _HOLDER, str(db_file), str(hold_s), str(rounds),
+                             str(release or "")], stdout=subprocess.PIPE, text=True)  # fmt: skip
     if wait:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
     return proc
@@ -512,9 +517,18 @@ def test_requests_and_workers_succeed_while_other_writers_hold_the_sqlite_lock(
     try:
         _, url = fs.serve(workers=1)
         db_file = site.root / "realim.db"
-        long = _hold_lock(db_file, hold_s=8.0)  # past the web process's 5 s busy timeout: its retry must wait
+        release = tmp_path / "release"
+        long = _hold_lock(db_file, hold_s=0.0, release=release)  # until the web process has retried past its wait
         busy = [_hold_lock(db_file, hold_s=0.3, rounds=15, wait=False) for _ in range(2)]  # and more writers
-        answers = [_post(url, token, path.read_bytes(), key=f"locked-{i}") for i, path in enumerate(files.paths[:3])]
+        with ThreadPoolExecutor(1) as pool:
+            uploads = pool.submit(lambda: [_post(url, token, path.read_bytes(), key=f"locked-{i}")
+                                           for i, path in enumerate(files.paths[:3])])  # fmt: skip
+            deadline = time.monotonic() + WAIT_S
+            while "database is locked: write lock try" not in (site.logs_dir / "server.log").read_text():
+                assert time.monotonic() < deadline, "the upload never waited for the lock"
+                time.sleep(0.05)
+            release.touch()  # the upload waited past SQLite's 5 s busy timeout and is retrying: let the lock go
+            answers = uploads.result(timeout=WAIT_S)
         with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=60) as c:
             answers += [c.get("/api/v1/submissions"), c.get(f"/api/v1/phases/{PHASE}/board")]
         assert [a.status_code for a in answers] == [202, 202, 202, 200, 200], [a.text for a in answers]
@@ -522,8 +536,6 @@ def test_requests_and_workers_succeed_while_other_writers_hold_the_sqlite_lock(
             assert _done(proc) == 0
         for answer, path in zip(answers[:3], files.paths, strict=False):
             _scored_once(fs, answer.json()["submission"], path)
-        log = (site.logs_dir / "server.log").read_text()
-        assert "database is locked: write lock try" in log  # the web process did retry past its busy timeout
         with sqlite3.connect(db_file) as conn:
             assert conn.execute("SELECT count(*) FROM holder").fetchone()[0] == 31  # every other write went in too
     finally:
