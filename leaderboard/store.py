@@ -14,6 +14,8 @@ shared file system, may use one store: a file whose lock is held is another live
 import contextlib
 import fcntl
 import hashlib
+import os
+import stat
 import time
 import uuid
 from collections.abc import AsyncIterator, Iterator
@@ -74,14 +76,17 @@ class Store:
         """
         removed = 0
         for part in self.incoming.glob("*.part"):
-            with contextlib.suppress(FileNotFoundError), part.open("rb") as f:  # gone meanwhile: done or swept
-                if _try_lock(f):  # nobody writes it: its process died before moving or removing it
-                    part.unlink(missing_ok=True)
-                    removed += 1
+            with contextlib.suppress(OSError):  # gone meanwhile (done or swept), or a symlink (not ours)
+                fd = os.open(part, os.O_RDONLY | os.O_NOFOLLOW)  # a symlink is nothing this store wrote: left alone
+                with os.fdopen(fd, "rb") as f:
+                    if stat.S_ISREG(os.fstat(fd).st_mode) and _try_lock(f):  # nobody writes it: its writer died
+                        part.unlink(missing_ok=True)
+                        removed += 1
         cutoff = time.time() - STALE_NEW_S
         for new in self.incoming.glob("*.new"):
             with contextlib.suppress(FileNotFoundError):
-                if new.stat().st_mtime < cutoff:
+                info = new.lstat()
+                if stat.S_ISREG(info.st_mode) and info.st_mtime < cutoff:
                     new.unlink()
                     removed += 1
         return removed

@@ -552,9 +552,14 @@ def test_a_store_sweeps_only_the_uploads_of_dead_processes(tmp_path: Path) -> No
         os.utime(stale, (time.time() - 7200, time.time() - 7200))
         fresh = store.incoming / "89ab.new"
         fresh.write_bytes(b"")  # another process between creating and locking its file
+        planted = store.incoming / "cdef.part"
+        planted.symlink_to(tmp_path / "secret")  # nothing a store writes: never opened through, never removed
+        (tmp_path / "secret").write_bytes(b"kept")
         again = Store(tmp_path / "store")
         assert again.swept == 2
-        assert sorted(p.name for p in store.incoming.iterdir()) == sorted([live_upload.path.name, fresh.name])
+        names = sorted(p.name for p in store.incoming.iterdir())
+        assert names == sorted([live_upload.path.name, fresh.name, planted.name])
+        assert (tmp_path / "secret").read_bytes() == b"kept"
         assert stat.S_ISREG(live_upload.path.stat().st_mode)
 
 
