@@ -6,13 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from realim.converters.depthimage import png16_pixels
+from realim.converters.depthimage import png16_pixels, sample_depth
+from realim.errors import ConvertError
 from realim.geometry import se3
 from realim.raw.rig import Mount, load_rig
+from realim.raw.rosmsgs import RosVersion
 from realim.raw.rtabmap.codecs import encode_png16
 from realim.sim.actor import mean_body
 from realim.sim.building import default_building
 from realim.sim.depthpng import encode_depth_png
+from realim.sim.rosout import COMPRESSED_DEPTH_HEADER, DEPTH_FORMAT, MessageFactory
 from realim.sim.sensors import SceneRenderer, body_capsules, camera_rays
 
 
@@ -60,3 +63,18 @@ def test_partial_decode_equals_opencv_on_rendered_rear_depth(rear_depth: list[np
         every = np.mgrid[0:720, 0:1280].reshape(2, -1)
         picked = png16_pixels(png, every[0], every[1])
         assert picked is not None and np.array_equal(picked.reshape(720, 1280), whole)
+
+
+def test_a_frame_without_confident_keypoints_on_the_image_is_not_decoded() -> None:
+    f = MessageFactory(RosVersion.ROS1)
+    broken = f.compressed_image(
+        f.header(0, "cam"), DEPTH_FORMAT, COMPRESSED_DEPTH_HEADER + b"\x89PNG\r\n\x1a\n" + b"x" * 64
+    )
+    uv = np.array([[100.0, 50.0]] + [[-40.0, 10.0]] * 16)  # one keypoint on the image, the others off it
+    confident = np.zeros(17, dtype=bool)
+    confident[1:] = True  # confident only off the image: nothing to sample, so the PNG is never decoded
+    got = sample_depth(broken, "sensor_msgs/msg/CompressedImage", uv, confident, 2, (720, 1280))
+    assert got.shape == (17, 25) and not got.any()
+    confident[0] = True  # now a pixel is needed: the broken PNG is found
+    with pytest.raises(ConvertError, match="does not decode"):
+        sample_depth(broken, "sensor_msgs/msg/CompressedImage", uv, confident, 2, (720, 1280))
