@@ -268,6 +268,10 @@ def _broken_copy(truth: Truth, tmp_path: Path, how: str) -> Path:
         (folder / "info_frames.npz").unlink()
         (folder / "info_frames.npz").write_bytes(raw[: len(raw) // 2])
         return folder
+    if how == "image":
+        (folder / "00000.png").unlink()
+        (folder / "00000.png").write_bytes(b"not a png")
+        return folder
     if how == "pickle":
         (folder / "info_frames.pickle").unlink()
         (folder / "info_frames.pickle").write_bytes(pickle.dumps([Evil()]))
@@ -293,6 +297,7 @@ def _broken_copy(truth: Truth, tmp_path: Path, how: str) -> Path:
         ("transposed", "transpose world2cam_trans"),
         ("pickle", "builtins.print"),
         ("truncated", "not a readable npz"),
+        ("image", "00000.png: not a readable image"),
     ],
 )
 def test_malformed_input_is_refused_with_one_line(truth: Truth, tmp_path: Path, how: str, says: str) -> None:
@@ -300,7 +305,7 @@ def test_malformed_input_is_refused_with_one_line(truth: Truth, tmp_path: Path, 
     out = tmp_path / "out"
     result = CliRunner().invoke(cli, ["import", "gta-im", str(truth.folder), str(folder), "-o", str(out)])
     assert result.exit_code == 2, result.output
-    lines = result.output.strip().splitlines()
+    lines = [line for line in result.output.splitlines() if line.strip() and "%|" not in line]  # bar aside
     assert len(lines) == 1 and says in lines[0] and "this must never run" not in result.output
     assert not out.exists() and not any(p.name.startswith("out") for p in tmp_path.iterdir() if p != folder)
 
