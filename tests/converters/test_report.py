@@ -56,7 +56,7 @@ def _objects(schema: Any) -> list[dict[str, Any]]:
 def test_the_schema_describes_every_field_of_every_record() -> None:
     fields = [f.name for f in dataclasses.fields(ConversionReport)]
     assert REPORT["else"]["required"] == fields  # a converted report carries every field, in record order
-    assert set(PROPS) == {*fields, "sim"}
+    assert set(PROPS) == {*fields, "sim", "import"}  # import: sequences of realim import (docs/interop.md)
     for record, schema in RECORDS:
         names = [f.name for f in dataclasses.fields(record)]
         assert list(schema["properties"]) == names, record.__name__
