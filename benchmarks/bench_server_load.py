@@ -2,14 +2,14 @@
 on SQLite and on PostgreSQL, with 1 and 2 scoring workers.
 
 Run: .venv/bin/python -m benchmarks.bench_server_load [--teams 20] [--files 10] [--readers 50] [--think-s 0.5]
-     [--workers 1 2] [--databases sqlite postgresql] [--dataset D]
+     [--workers 1 2] [--databases sqlite postgresql] [--dataset D] [--no-followahead]
 
 Loopback only, and bounded: each run ends when every accepted file is scored (or after --timeout-s, which fails
 it). Simulates a small dataset (2 buildings x 2 sequences x 1 minute, seed 3) unless --dataset names one with a
 `default` split; its test set is the phase `bench` (every window, public and private halves, and the follow-ahead
-task unless --no-followahead). Each team may make
-`per_day` = 7 submissions in 24 hours (total 8, in flight unlimited), so of its 10 files exactly 7 are accepted and
-3 refused with 429, whatever the interleaving. PostgreSQL is a throw-away cluster made by the server tests' helper
+task unless --no-followahead). Each team may make `per_day` = 7 submissions in 24 hours (total 8, in flight
+unlimited), so of its 10 files exactly 7 are accepted and 3 refused with 429, whatever the interleaving.
+PostgreSQL is a throw-away cluster made by the server tests' helper
 (tests/leaderboard/postgres.py: `initdb` into a temporary folder, a unix socket only).
 
 What every run checks (the same checks as tests/leaderboard/test_load.py, on a smaller load): no 5xx answer;
