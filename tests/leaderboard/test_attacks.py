@@ -16,7 +16,6 @@ import select
 import socket
 import struct
 import uuid
-import zipfile
 import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import replace
@@ -32,7 +31,7 @@ from live_site import Live
 from sqlalchemy import func, inspect
 from sqlalchemy import select as sql_select
 from sqlalchemy.orm import Session
-from test_submissions import _new_team, _snapshot
+from test_submissions import _new_team, _snapshot, _zip
 
 from realim.benchmark.prediction import read_prediction, write_prediction
 from realim.leaderboard.models import Phase, Result, State, Submission, Team, Token
@@ -88,14 +87,6 @@ def _npy_header(shape: tuple[int, ...], descr: str = "<f4") -> bytes:
 def _npy(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, array, allow_pickle=True)
-    return buf.getvalue()
-
-
-def _zip(members: dict[str, bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
     return buf.getvalue()
 
 
