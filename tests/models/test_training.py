@@ -14,7 +14,8 @@ from realim.format.dataset import open_dataset
 from realim.format.skeleton import ROOT, Joint
 from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint
 from realim.models.config import ModelConfig, ModelKind, PoseNetConfig, TransformerConfig, load_config
-from realim.models.losses import weighted_sum
+from realim.models.heatmaps import label_heatmaps
+from realim.models.losses import heatmap_loss, weighted_sum
 from realim.models.network import Forecaster, InputSpec
 from realim.models.predictor import forecast
 from realim.models.training import (
@@ -76,8 +77,10 @@ def test_a_tiny_training_run_overfits_a_handful_of_windows(sim_dataset: Path) ->
         schedule.step()
         losses.append(loss.item())
         traj.append(terms["traj"].item())
-    # every term is in the sum (the heatmap BCE's floor, about 0.2 of a start near 7.8, caps the fall near 40x)
-    assert losses[-1] < losses[0] / 10
+    # every term is in the sum; the heatmap BCE against Gaussian labels cannot fall below their own entropy
+    labels = label_heatmaps(data.future[:, :, ROOT, :2], model.spec.geometry, config.pathnet.label_std_cells)
+    floor = config.loss.map * heatmap_loss(labels, labels, config.loss.bce_scale).item()
+    assert losses[-1] - floor < (losses[0] - floor) / 10
     assert traj[-1] < traj[0] / 10  # the soft-argmax path itself is learnt, not only the heatmap background
 
 
