@@ -39,7 +39,7 @@ from benchmarks.common import median_time, pin_one_core
 from realim.benchmark.prediction import write_prediction
 from realim.benchmark.protocol import load_protocol
 from realim.format.dataset import dataset_writer, open_dataset
-from realim.format.sequence import PointCloud, Sequence, read_sequence
+from realim.format.sequence import PointCloud, Sequence, read_complete_sequence, read_sequence
 from realim.models.baselines import predict_baseline
 from realim.palette import PERSON_RGB
 from realim.sim.synth import SynthConfig, synth_canonical
@@ -67,7 +67,7 @@ def make_dataset(root: Path, points: int) -> tuple[Path, str, Path]:
     test = split.sets["test"][0]
     with dataset_writer(root / "sim", name=raw.name) as builder:
         for reader in raw.sequences():
-            seq = read_sequence(reader.path)
+            seq = read_complete_sequence(reader.path)
             builder.add(densified(seq, points) if reader.id == test else seq)
         builder.add_split(split)
     protocol = load_protocol("realim-v1")
@@ -188,7 +188,7 @@ def main() -> None:
             return out.stat().st_size
 
         export_s, export_bytes = median_time(export, 1)
-        colors = read_sequence(dataset / test).cloud.colors
+        colors = read_complete_sequence(dataset / test).cloud.colors
         browser_s = browser_first_frame(with_pred, root / "first.png", colors) if chromium_available() else None
     med = statistics.median
     steps = runs[0]

@@ -183,8 +183,13 @@ def map_command(
     from realim.converters.environment import CloudParams
     from realim.raw.rig import load_rig
 
-    given = {"decimation": decimation, "max_depth_m": max_depth_m, "voxel_m": voxel_m}
-    params = dataclasses.replace(CloudParams(), **{k: v for k, v in given.items() if v is not None})
+    default = CloudParams()
+    params = dataclasses.replace(
+        default,
+        decimation=default.decimation if decimation is None else decimation,
+        max_depth_m=default.max_depth_m if max_depth_m is None else max_depth_m,
+        voxel_m=default.voxel_m if voxel_m is None else voxel_m,
+    )
     report = write_environment(database, out, params, load_rig(rig).rtabmap_parameters, min_confidence=min_confidence)
     click.echo(
         f"wrote {out}: {report.cloud_points} points from {report.keyframes} keyframes ({report.poses} poses), "

@@ -22,7 +22,7 @@ from realim.converters.convert import (
 from realim.converters.images import jpeg_of
 from realim.errors import ConvertError, OutputExistsError
 from realim.format.keyframes import Camera, find_keyframes, read_jpeg
-from realim.format.sequence import PoseSource, Sequence, read_sequence
+from realim.format.sequence import PoseSource, Sequence, read_complete_sequence
 from realim.format.validate import validate_path
 from realim.geometry import interpolate_poses, invert
 from realim.raw.bags import Message
@@ -44,7 +44,7 @@ def digests(folder: Path) -> dict[str, str]:
 def test_output_is_a_valid_sequence_with_its_report(tmp_path_factory: pytest.TempPathFactory) -> None:
     out = converted(tmp_path_factory, "formats")
     assert validate_path(out) == []
-    seq = read_sequence(out)
+    seq = read_complete_sequence(out)
     meta = json.loads((out / "sequence.json").read_text())
     assert seq.meta.rig == rig_of("formats").name and seq.meta.building == "ha"
     assert {f["name"] for f in meta["source"]["files"]} == {f"{SEQ}_2023-11-14-22-13-20.bag", f"{SEQ}.db"}
@@ -64,8 +64,8 @@ def test_output_is_a_valid_sequence_with_its_report(tmp_path_factory: pytest.Tem
 
 def test_both_cameras_are_recorded_as_the_rig_mounts_them(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Rear from its camera_info and /tf_static, front from rtabmap's camera model: both as the truth has them."""
-    cameras = read_sequence(converted(tmp_path_factory, "formats")).meta.cameras
-    truth = read_sequence(recording(tmp_path_factory, "formats") / TRUTH_DIR).meta.cameras
+    cameras = read_complete_sequence(converted(tmp_path_factory, "formats")).meta.cameras
+    truth = read_complete_sequence(recording(tmp_path_factory, "formats") / TRUTH_DIR).meta.cameras
     rig = rig_of("formats")
     assert set(cameras) == {"front", "rear"}
     for role, spec in (("front", rig.front), ("rear", rig.rear)):
@@ -80,8 +80,8 @@ def test_both_cameras_are_recorded_as_the_rig_mounts_them(tmp_path_factory: pyte
 def test_every_container_converts_to_the_same_sequence(
     tmp_path_factory: pytest.TempPathFactory, container: str
 ) -> None:
-    ref = read_sequence(converted(tmp_path_factory, "formats"))
-    other = read_sequence(converted(tmp_path_factory, "formats", container))
+    ref = read_complete_sequence(converted(tmp_path_factory, "formats"))
+    other = read_complete_sequence(converted(tmp_path_factory, "formats", container))
     assert np.array_equal(other.human.t, ref.human.t)
     assert np.allclose(other.human.joints_map, ref.human.joints_map, equal_nan=True, atol=1e-4)
     assert np.allclose(other.robot.T_map_base, ref.robot.T_map_base, atol=1e-6)
@@ -101,7 +101,7 @@ def test_faults_are_found_and_reported(tmp_path_factory: pytest.TempPathFactory)
     assert report["rtabmap"]["depth_format"] == "rvl" and not report["rtabmap"]["optimised_poses"]
     text = " ".join(report["warnings"])
     assert "no optimised poses" in text and "rasterised from the cloud" in text and "tolerant scan read" in text
-    seq = read_sequence(out)
+    seq = read_complete_sequence(out)
     assert (seq.robot.source == PoseSource.ODOMETRY).all()
 
 
@@ -120,7 +120,7 @@ def test_the_faulty_recording_against_its_truth(tmp_path_factory: pytest.TempPat
     off by at most that plus the robot's own drift; the odometry's drift stays within 2 % of the distance travelled.
     """
     out = converted(tmp_path_factory, "faulty")
-    seq, truth = read_sequence(out), read_sequence(recording(tmp_path_factory, "faulty") / TRUTH_DIR)
+    seq, truth = read_complete_sequence(out), read_complete_sequence(recording(tmp_path_factory, "faulty") / TRUTH_DIR)
     a = compare(seq, truth)
     assert a.frames > 50 and a.coverage > 0.5  # 6 s at 15 Hz, 5 % of the images dropped
     h = seq.human
@@ -161,7 +161,7 @@ def test_keyframes_of_both_cameras(tmp_path_factory: pytest.TempPathFactory, nam
     """Front: rtabmap's keyframe images, >= 2 s apart; rear: the rear image nearest each, in the front clock."""
     out = converted(tmp_path_factory, name)
     rig = rig_of(name)
-    seq = read_sequence(out)
+    seq = read_complete_sequence(out)
     front = sorted((k for k in seq.keyframes if k.camera is Camera.FRONT), key=lambda k: k.stamp_s)
     rear = sorted((k for k in seq.keyframes if k.camera is Camera.REAR), key=lambda k: k.stamp_s)
     with sqlite3.connect(recording(tmp_path_factory, name) / f"{SEQ}.db") as con:

@@ -5,7 +5,7 @@ from raw_recordings import converted, recording
 from realim.converters.environment import map_from_cloud
 from realim.errors import ConvertError
 from realim.format.maps import FREE, OCCUPIED, UNKNOWN
-from realim.format.sequence import read_sequence
+from realim.format.sequence import read_complete_sequence
 from realim.raw.rtabmap.grid import GridParams, grid_from_cells, local_grid
 from realim.roundtrip import map_agreement
 from realim.sim.building import make_building
@@ -37,8 +37,8 @@ def test_local_grid_splits_by_height_and_range() -> None:
 def test_cloud_lies_on_the_building_and_maps_agree(tmp_path_factory: pytest.TempPathFactory) -> None:
     import open3d as o3d
 
-    seq = read_sequence(converted(tmp_path_factory, "formats"))
-    truth = read_sequence(recording(tmp_path_factory, "formats") / "truth")
+    seq = read_complete_sequence(converted(tmp_path_factory, "formats"))
+    truth = read_complete_sequence(recording(tmp_path_factory, "formats") / "truth")
     spec = building_specs(1, 3)[0]
     mesh = make_building(spec.code, spec.seed, params=spec.params).mesh
     scene = o3d.t.geometry.RaycastingScene()

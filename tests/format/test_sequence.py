@@ -9,7 +9,7 @@ import pytest
 from realim.errors import FormatError, OutputExistsError
 from realim.format.dataset import open_dataset
 from realim.format.keyframes import Camera, Keyframe, read_jpeg
-from realim.format.sequence import SequenceReader, read_sequence, write_sequence
+from realim.format.sequence import SequenceReader, read_complete_sequence, write_sequence
 from realim.format.validate import validate_sequence
 from realim.sim.robot import SIM_IM_RIG
 
@@ -19,9 +19,9 @@ def first_sequence(dataset: Path) -> Path:
 
 
 def test_round_trip_is_lossless(sim_dataset: Path, tmp_path: Path) -> None:
-    seq = read_sequence(first_sequence(sim_dataset))
+    seq = read_complete_sequence(first_sequence(sim_dataset))
     out = write_sequence(seq, tmp_path / seq.meta.id)
-    back = read_sequence(out)
+    back = read_complete_sequence(out)
     assert back.meta == seq.meta
     for a, b in ((back.human.t, seq.human.t), (back.human.joints_map, seq.human.joints_map),
                  (back.human.conf, seq.human.conf), (back.human.interpolated, seq.human.interpolated),
@@ -44,7 +44,7 @@ def test_simulated_sequences_record_both_cameras_as_mounted(sim_dataset: Path) -
 
 
 def test_write_refuses_to_overwrite(sim_dataset: Path, tmp_path: Path) -> None:
-    seq = read_sequence(first_sequence(sim_dataset))
+    seq = read_complete_sequence(first_sequence(sim_dataset))
     out = write_sequence(seq, tmp_path / "s")
     before = sorted(p.name for p in out.iterdir())
     with pytest.raises(OutputExistsError, match="exists already"):
@@ -53,7 +53,7 @@ def test_write_refuses_to_overwrite(sim_dataset: Path, tmp_path: Path) -> None:
 
 
 def test_path_only_sequence_is_valid(sim_dataset: Path, tmp_path: Path) -> None:
-    seq = read_sequence(first_sequence(sim_dataset))
+    seq = read_complete_sequence(first_sequence(sim_dataset))
     joints = np.full_like(seq.human.joints_map, np.nan)
     joints[:, 17] = seq.human.joints_map[:, 17]
     conf = np.zeros_like(seq.human.conf)
@@ -72,7 +72,7 @@ def jpeg(rgb: tuple[int, int, int]) -> bytes:
 
 
 def test_keyframes_are_stored_checksummed_and_read_back(sim_dataset: Path, tmp_path: Path) -> None:
-    seq = read_sequence(first_sequence(sim_dataset))
+    seq = read_complete_sequence(first_sequence(sim_dataset))
     t0 = float(seq.human.t[0])
     rear_ns = round(t0 * 1e9) + 1_250_000_001  # an odd nanosecond: names keep it exactly
     frames = (Keyframe(rear_ns, Camera.REAR, jpeg((200, 0, 0))), Keyframe.at(t0 + 0.5, Camera.FRONT, jpeg((0, 0, 200))))
@@ -92,7 +92,7 @@ def test_keyframes_must_be_jpeg_and_names_stay_inside(sim_dataset: Path, tmp_pat
     with pytest.raises(FormatError, match="not JPEG data"):
         Keyframe(10**18, Camera.REAR, b"\x89PNG\r\n")
     seq_dir = tmp_path / "s"
-    write_sequence(read_sequence(first_sequence(sim_dataset)), seq_dir)
+    write_sequence(read_complete_sequence(first_sequence(sim_dataset)), seq_dir)
     manifest = json.loads((seq_dir / "sequence.json").read_text())
     manifest["files"]["../../outside.txt"] = {"sha256": "0" * 64, "bytes": 1}
     (seq_dir / "sequence.json").write_text(json.dumps(manifest))

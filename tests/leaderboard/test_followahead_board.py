@@ -4,7 +4,7 @@ myopic and ground-truth bounds, on the phase's own windows (all stride-1 windows
 import json
 from importlib.resources import files
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pytest
 from alembic import command
@@ -14,7 +14,7 @@ from sqlalchemy import select, text
 from realim.benchmark.hidden import Half, hidden_index
 from realim.benchmark.prediction import read_prediction
 from realim.benchmark.protocol import load_protocol
-from realim.followahead.table import CONTROLLERS, pool
+from realim.followahead.table import CONTROLLERS, FollowAheadRecord, pool
 from realim.followahead.task import score_followahead, served_episodes
 from realim.format.dataset import open_dataset
 from realim.leaderboard.board import Subset, followahead_board
@@ -116,17 +116,17 @@ def test_the_bounds_copied_from_an_earlier_record_give_the_same_record(live: Liv
     ds = open_dataset(live.dataset)
     kalman = live.prediction("kalman")
     fresh = score_followahead(kalman, ds, live.split, "val", PROTOCOL)
-    reused = score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=open_record)
+    reused = score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=cast(FollowAheadRecord, open_record))
     assert reused == fresh
     other = {**open_record, "settings": {**open_record["settings"], "episode_s": 5.0}}
     with pytest.raises(ValueError, match="other windows, settings"):
-        score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=other)
+        score_followahead(kalman, ds, live.split, "val", PROTOCOL, bounds=cast(FollowAheadRecord, other))
 
 
 def test_pooled_sequences_give_the_records_overall_figures(live: Live) -> None:
     ds = open_dataset(live.dataset)
     pred = predict_baseline("cv", ds, live.split, "test", PROTOCOL)  # every stride-1 window of two sequences
-    record = score_followahead(pred, ds, live.split, "test", PROTOCOL)
+    record: dict[str, Any] = dict(score_followahead(pred, ds, live.split, "test", PROTOCOL))
     assert len(record["per_sequence"]) >= 2
     for key in CONTROLLERS:
         pooled = pool([seq[key] for seq in record["per_sequence"].values()])
@@ -142,7 +142,11 @@ def test_served_episodes_run_from_each_windows_now_to_its_last_future_frame(live
     assert len(episodes) == served.starts[0].size
     for ep, start in zip(episodes, served.starts[0], strict=True):
         assert ep.frames[0] == start + PROTOCOL.history - 1 and ep.frames[-1] == start + PROTOCOL.window - 1
-        assert (ep.windows == ep.windows[0]).all() and list(ep.lags) == list(range(PROTOCOL.future + 1))
+        assert (
+            (ep.windows == ep.windows[0]).all()
+            and ep.lags is not None
+            and list(ep.lags) == list(range(PROTOCOL.future + 1))
+        )
 
 
 def test_a_phase_may_switch_the_board_off_and_must_for_a_stride_over_1(sim_dataset: Path, tmp_path: Path) -> None:

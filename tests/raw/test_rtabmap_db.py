@@ -10,7 +10,7 @@ import pytest
 from raw_recordings import SEQ, rig_of
 
 from realim.errors import ConvertError
-from realim.format.sequence import read_sequence
+from realim.format.sequence import read_complete_sequence
 from realim.geometry import interpolate_poses
 from realim.raw.rtabmap.codecs import uncompress_data
 from realim.raw.rtabmap.reader import RtabmapDatabase
@@ -21,7 +21,7 @@ from realim.roundtrip import map_agreement
 def test_clean_database(formats_recording: Path) -> None:
     path = formats_recording / f"{SEQ}.db"
     before = hashlib.sha256(path.read_bytes()).hexdigest()
-    truth = read_sequence(formats_recording / "truth")
+    truth = read_complete_sequence(formats_recording / "truth")
     with RtabmapDatabase(path) as db:
         assert db.version_text == "0.20.23" and db.depth_format() == "png"
         nodes = db.nodes()

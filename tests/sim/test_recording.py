@@ -21,7 +21,7 @@ from rosbags.typesys.stores.ros1_noetic import (
 from test_synth import tree_digest
 
 from realim.errors import SimError
-from realim.format.sequence import read_sequence
+from realim.format.sequence import read_complete_sequence
 from realim.geometry import interpolate_poses
 from realim.raw.rosmsgs import KEYPOINTS_TYPE, TFMESSAGE, RosVersion, typestore
 from realim.sim.events import EventKind, make_events
@@ -82,7 +82,7 @@ def test_layout_and_manifest(formats: Path) -> None:
     manifest = json.loads((formats / "recording.json").read_text())
     assert manifest["rig"] == rig_of("formats").name and manifest["rtabmap"]["clean_shutdown"]
     assert {f["name"] for f in manifest["files"]} >= {f"{SEQ}.db", f"{SEQ}.mcap"}
-    truth = read_sequence(formats / "truth")
+    truth = read_complete_sequence(formats / "truth")
     assert truth.meta.id == SEQ and truth.human.t[0] == manifest["start_s"]
 
 
@@ -100,7 +100,7 @@ def test_topics_rates_and_messages_follow_the_rig(formats: Path) -> None:
         rig.odometry.topic: rig.odometry.rate_hz,
         rig.visual_odometry.topic: rig.visual_odometry.rate_hz,
     }
-    t = read_sequence(formats / "truth").robot.t
+    t = read_complete_sequence(formats / "truth").robot.t
     for topic, rate in expected.items():
         assert abs(len(msgs[topic]) - rate * (t[-1] - t[0])) <= 1.5, topic
     info = decode(msgs[rig.rear.depth.info_topic][0][2], CameraInfo)
@@ -205,7 +205,7 @@ def test_truth_with_other_cameras_is_refused(tmp_path: Path) -> None:
 
 def test_slam_keyframes_and_the_published_correction(formats: Path) -> None:
     """Keyframes need the rig's motion thresholds between them; map <- odom on /tf is the last processed node's."""
-    truth = read_sequence(formats / "truth")
+    truth = read_complete_sequence(formats / "truth")
     rig = rig_of("formats")
     schedule = make_schedule(truth.robot.t, rig)
     slam = simulate_slam(truth.robot, schedule, rig, (3, 0, 0, 0x4A57))
@@ -222,7 +222,7 @@ def test_slam_keyframes_and_the_published_correction(formats: Path) -> None:
 
 
 def test_events_are_in_receive_order_after_their_stamps(formats: Path) -> None:
-    truth = read_sequence(formats / "truth")
+    truth = read_complete_sequence(formats / "truth")
     rig = rig_of("formats")
     schedule = make_schedule(truth.robot.t, rig, clock_offset_ms=0.0)
     slam = simulate_slam(truth.robot, schedule, rig, (3, 0, 0, 0x4A57))

@@ -9,7 +9,7 @@ from shared_data import MOCAP
 
 from realim.errors import OutputExistsError, SimError
 from realim.format.dataset import open_dataset
-from realim.format.sequence import Sequence
+from realim.format.sequence import Sequence, read_complete_sequence
 from realim.format.skeleton import RIGID_BONES, Joint, bone_lengths
 from realim.sim.building import make_building
 from realim.sim.robot import SIM_IM_RIG, RobotParams
@@ -26,7 +26,7 @@ def tree_digest(folder: Path) -> str:
 
 @pytest.fixture(scope="module")
 def sequences(sim_dataset: Path) -> list[Sequence]:
-    return [r.load() for r in open_dataset(sim_dataset).sequences()]
+    return [read_complete_sequence(r.path) for r in open_dataset(sim_dataset).sequences()]
 
 
 def test_same_seed_same_bytes(sim_dataset: Path, sim_config: SynthConfig, tmp_path: Path) -> None:

@@ -18,7 +18,7 @@ from realim.format.dataset import open_dataset
 from realim.format.skeleton import ROOT
 from realim.raw.rig import load_rig
 from realim.typing import NDArrayF64
-from realim.viewer.app import ViewerApp, ViewerConfig, open_viewer
+from realim.viewer.app import ViewerApp, ViewerConfig, assign, open_viewer
 from realim.viewer.browser import chromium, chromium_available
 from realim.viewer.nodes import EXECUTED_RGB, PLAN_RGB
 from realim.viewer.probe import node_updates, nodes_added
@@ -87,7 +87,8 @@ def test_the_plan_of_the_selected_window_is_the_planners_drawn_as_arrows(app: Vi
     assert executed.shape == (PROTOCOL.future + 1, 3)
     np.testing.assert_allclose(executed[0], expected[0])
     step_m = np.linalg.norm(np.diff(executed[:, :2], axis=0), axis=1)
-    assert step_m.max() <= load_rig().base.v_max_mps / PROTOCOL.rate_hz + 1e-9
+    base = load_rig().base
+    assert base is not None and step_m.max() <= base.v_max_mps / PROTOCOL.rate_hz + 1e-9
     np.testing.assert_array_equal(executed_drawn, pose_arrows(executed, length_m=0.2))
     assert app.panel.windows is not None and app.panel.windows.followahead is not None
     readout = app.panel.windows.followahead.content
@@ -97,9 +98,9 @@ def test_the_plan_of_the_selected_window_is_the_planners_drawn_as_arrows(app: Vi
 def test_the_plan_layer_hides_and_shows_the_arrows(app: ViewerApp) -> None:
     assert app.nodes.plan is not None and app.nodes.plan.group.visible
     box = app.panel.layers[next(layer for layer in app.panel.layers if layer.value == "follow-ahead plan")]
-    box.value = False
+    assign(box, False)
     assert not app.nodes.plan.group.visible
-    box.value = True
+    assign(box, True)
     assert app.nodes.plan.group.visible
 
 
