@@ -53,7 +53,8 @@ class DemoConfig:
     """
 
     dataset: SynthConfig = field(default_factory=SynthConfig)
-    raw: SynthConfig = field(default_factory=lambda: SynthConfig(buildings=1, sequences_per_building=1, minutes=0.5))
+    # 20 s: the raw simulator renders about 0.5x real time on 2 cores, and the demo is meant to end within 2 minutes
+    raw: SynthConfig = field(default_factory=lambda: SynthConfig(buildings=1, sequences_per_building=1, minutes=1 / 3))
     recorder: RawConfig = field(default_factory=lambda: RawConfig(workers=2))  # two processes render: 2 cores
     baselines: tuple[str, ...] = ("cv", "kalman")
     reference: bool = True
