@@ -1,6 +1,7 @@
 """The partial depth PNG decode (ISA-L inflate up to the last row a keypoint needs) equals OpenCV's whole decode
 on full-resolution rear depth: rendered by the simulator, written by libpng as compressed_depth_image_transport
-writes it (Up filter, run-length zlib) and by the simulator's ISA-L writer."""
+writes it (Up filter, run-length zlib) and by the simulator's ISA-L writer; and a frame with nothing to sample is
+not decoded at all."""
 
 import cv2
 import numpy as np
