@@ -152,8 +152,9 @@ class SequenceNodes:
             palette.ROBOT_RGB, thickness=2.0, thickness_units="screen",
         )  # fmt: skip
         wxyz, xyz = wxyz_position(view.T_map_base[0])
+        # without a robot (format v1.1) the frame stays as the cameras' parent but draws no axes
         self.robot = scene.add_frame(f"{ROOT_NODE}/robot", axes_length=0.3, axes_radius=0.015, wxyz=wxyz,
-                                     position=xyz)  # fmt: skip
+                                     position=xyz, show_axes=view.has_robot)  # fmt: skip
         for role, rgb in (("rear", palette.REAR_CAMERA_RGB), ("front", palette.FRONT_CAMERA_RGB)):
             if role in view.cameras:  # drawn only where the sequence records the camera
                 self._add_frustum(scene, f"{ROOT_NODE}/robot/{role}_camera", view.cameras[role], rgb)

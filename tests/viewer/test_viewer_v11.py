@@ -47,6 +47,7 @@ def test_a_sequence_without_robot_or_cloud_shows_its_person_and_map(
         nodes = nodes_added(probe.messages)
     assert nodes["/map/cloud"]["props"]["points"].size == 0
     assert nodes["/map/robot_path"]["props"]["points"].size == 0
+    assert nodes["/map/robot"]["props"]["show_axes"] is False  # no robot axes walking along the person's root
     bones = np.asarray(nodes["/map/person/bones"]["props"]["points"]).reshape(-1, 2, 3)
     np.testing.assert_array_equal(bones, bone_segments(human.joints_map[0]))
 
