@@ -16,7 +16,7 @@ def doc(**changes: object) -> dict[str, Any]:
 
 
 def test_shipped_protocols() -> None:
-    assert builtin_protocols() == ["paper", "realim-v1"]
+    assert builtin_protocols() == ["eth-ucy", "paper", "realim-v1"]
 
 
 def test_realim_v1_horizons_use_the_correct_frames() -> None:

@@ -47,20 +47,6 @@ def write_eth(path: Path, rows: dict[int, np.ndarray]) -> None:
     path.write_text("".join(f"{f:.1f}\t{p:.1f}\t{x:.4f}\t{y:.4f}\n" for f, p, x, y in lines), encoding="utf-8")
 
 
-def grid_protocol(path: Path) -> Path:
-    """A path-only pedestrian protocol: 2.5 Hz, 8 observed + 12 predicted, local maps from the grid."""
-    doc = json.loads((Path(__file__).parents[2] / "realim/benchmark/protocols/realim-v1.json").read_text())
-    doc.update(name="eth-ucy", rate_hz=2.5, history=8, future=12, errors=["path", "final", "collision"])
-    doc.pop("hidden")
-    doc["gaps"]["max_interpolated_s"] = 0.8
-    doc["actor_frame"]["heading"]["from_frame"] = -3
-    doc["local_map"]["source"] = "grid"
-    doc["horizons"] = [{"label": "1.6s", "seconds": 1.6}, {"label": "4.8s", "seconds": 4.8}]
-    doc["means"] = [{"label": "ade", "up_to_seconds": 4.8}]
-    path.write_text(json.dumps(doc), encoding="utf-8")
-    return path
-
-
 @pytest.fixture
 def eth(tmp_path: Path) -> tuple[Path, dict[int, np.ndarray]]:
     rows = eth_rows()
@@ -96,7 +82,7 @@ def test_eth_ucy_file_becomes_path_only_sequences_that_validate_score_and_view(
         assert manifest["source"]["licence"] == "ETH research only"
         assert manifest["source"]["files"][0]["name"] == "biwi_eth.txt"
         assert manifest["report"]["import"] == {"kind": "tracks", "source_frames": human.t.size}
-    protocol = grid_protocol(tmp_path / "eth.json")
+    protocol = "eth-ucy"  # shipped: 2.5 Hz, 8 + 12, local maps from the grid
     pred = tmp_path / "cv.npz"
     common = ("--dataset", out, "--split", "default", "--set", "train", "--protocol", protocol)
     assert invoke("predict", "--method", "cv", *common, "-o", pred).exit_code == 0
