@@ -1,21 +1,16 @@
 """Accepting a submission: validation, the quota check and the insert, the same for participants and hosts.
 
-The file is validated before anything is written: first its archive's directory and each array's header
-(`check_archive`: what a hostile file would make numpy allocate, before numpy reads it), then its content as
-`realim score` validates it. The quota check, the idempotency and duplicate checks, the move into the store and
-the insert then happen in one write-locked transaction, so concurrent uploads cannot pass a limit together, and
-a refusal leaves no row, no stored file and no quota spent.
+The file is validated before anything is written, as `realim score` validates it: first its archive's directory
+and each array's header (`realim.benchmark.prediction.check_archive`: what a hostile file would make numpy
+allocate, before numpy reads it), then its content. The quota check, the idempotency and duplicate checks, the
+move into the store and the insert then happen in one write-locked transaction, so concurrent uploads cannot
+pass a limit together, and a refusal leaves no row, no stored file and no quota spent.
 """
 
 import datetime as dt
-import math
-import zipfile
 from dataclasses import dataclass
 from http import HTTPStatus
-from pathlib import Path
-from typing import Final
 
-import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -28,10 +23,7 @@ from realim.leaderboard.queue import event
 from realim.leaderboard.scoring import validate_upload
 from realim.leaderboard.store import Incoming, Store
 
-__all__ = ["MAX_MEMBERS", "Accepted", "Refused", "accept", "check_archive", "check_open", "check_quota"]
-
-MAX_MEMBERS: Final = 16  # a prediction file holds at most five arrays (prediction.KNOWN_ARRAYS)
-_COMPRESSIONS: Final = frozenset({zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED})  # what numpy.savez[_compressed] writes
+__all__ = ["Accepted", "Refused", "accept", "check_open", "check_quota"]
 
 
 class Refused(Exception):  # noqa: N818 (an answer to the client, not a server fault)
@@ -73,70 +65,6 @@ def check_quota(q: Quota) -> None:
     """
     if q.remaining <= 0:
         raise Refused(HTTPStatus.TOO_MANY_REQUESTS, f"over the limit: {q.reason}")
-
-
-def _check_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, shown_as: str) -> None:
-    """Refuse a member that is not a plain .npy array whose header matches its size.
-
-    Only the member's first bytes are inflated (the .npy header): an absurd shape is refused before numpy would
-    allocate it, an object dtype before anything could be unpickled.
-
-    Raises:
-        SubmissionError: one line naming the member.
-    """
-    where = f"{shown_as}: member '{info.filename[:80]}'"
-    if not info.filename.endswith(".npy") or "/" in info.filename:
-        msg = f"{where} is not a .npy array; a prediction file holds only arrays (numpy.savez)"
-        raise SubmissionError(msg)
-    if info.flag_bits & 0x1 or info.compress_type not in _COMPRESSIONS:
-        msg = f"{where} is encrypted or uses zip compression {info.compress_type}; save it with numpy.savez"
-        raise SubmissionError(msg)
-    try:
-        with zf.open(info) as f:
-            version = np.lib.format.read_magic(f)  # 2.0 and 3.0 share the layout of the header's length
-            fmt = np.lib.format
-            shape, _fortran, dtype = (fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0)(f)
-            header_bytes = f.tell()
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
-        msg = f"{where} is not a readable .npy array ({str(err)[:120]}); save it with numpy.savez"
-        raise SubmissionError(msg) from err
-    if dtype.hasobject:
-        msg = f"{where} holds Python objects (a pickle), which realim never loads; save plain arrays"
-        raise SubmissionError(msg)
-    data_bytes = math.prod(shape) * dtype.itemsize  # Python ints: no overflow for absurd shapes
-    if data_bytes != info.file_size - header_bytes:
-        msg = (f"{where} declares {dtype} {shape} ({data_bytes} bytes) but holds {info.file_size - header_bytes} "
-               f"bytes of data; write the file with numpy.savez")  # fmt: skip
-        raise SubmissionError(msg)
-
-
-def check_archive(path: Path, max_bytes: int, shown_as: str = "upload") -> None:
-    """Refuse a hostile .npz from its zip directory and array headers, before any array is read.
-
-    A zip bomb (members that inflate past `max_bytes`), too many members, a member that is not .npy, an object
-    (pickled) array, or a header whose shape does not match the member's size is refused here; reading a member
-    later inflates at most its declared size (zipfile stops there), so memory stays bounded by `max_bytes`. A
-    file that is not a zip archive at all is left to the validator, which names it.
-
-    Raises:
-        SubmissionError: one line naming `shown_as` and the member.
-    """
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError):
-        return  # not an archive: read_prediction says so in its own words
-    with zf:
-        members = zf.infolist()
-        if len(members) > MAX_MEMBERS:
-            msg = f"{shown_as}: {len(members)} members in the archive (a prediction file holds at most five arrays)"
-            raise SubmissionError(msg)
-        unpacked = sum(info.file_size for info in members)
-        if unpacked > max_bytes:
-            msg = (f"{shown_as}: its arrays unpack to {unpacked / 2**20:.0f} MiB, over the "
-                   f"{max_bytes / 2**20:.0f} MiB cap; submit the forecasts of the phase's windows only")  # fmt: skip
-            raise SubmissionError(msg)
-        for info in members:
-            _check_member(zf, info, shown_as)
 
 
 def _replay(session: Session, team_id: int, phase: Phase, incoming: Incoming, key: str) -> int | None:
@@ -182,11 +110,10 @@ def accept(
     """Validate a received file and, if it passes, store it and queue its scoring.
 
     Raises:
-        Refused: 422 invalid file (`check_archive`'s or the validator's line), 409 a duplicate or a reused
+        Refused: 422 invalid file (the validator's line, its archive checks first), 409 a duplicate or a reused
             Idempotency-Key, 403 phase not open, 429 over a limit.
     """
     try:
-        check_archive(incoming.path, max_bytes=phase.max_upload_mb << 20)
         pred = validate_upload(incoming.path, phase_set, max_bytes=phase.max_upload_mb << 20)
     except SubmissionError as err:
         raise Refused(HTTPStatus.UNPROCESSABLE_ENTITY, str(err)) from err

@@ -7,6 +7,7 @@ specifies it.
 """
 
 import json
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,14 +26,18 @@ from realim.typing import NDArrayF32, NDArrayStr
 __all__ = [
     "KNOWN_ARRAYS",
     "MAX_FILE_BYTES",
+    "MAX_MEMBERS",
     "PROB_TOL",
     "Prediction",
+    "check_archive",
     "make_metadata",
     "read_prediction",
     "write_prediction",
 ]
 
 MAX_FILE_BYTES: Final = 2 << 30  # 2 GiB: far above any real test split, far below what would exhaust memory
+MAX_MEMBERS: Final = 16  # a prediction file holds at most five arrays (KNOWN_ARRAYS)
+_COMPRESSIONS: Final = frozenset({zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED})  # what numpy.savez[_compressed] writes
 PROB_TOL: Final = 1e-3
 KNOWN_ARRAYS: Final = frozenset({"window_id", "joints", "samples", "prob", "metadata"})
 
@@ -108,12 +113,68 @@ def write_prediction(path: Path, pred: Prediction) -> None:
         write_npz(tmp, arrays, compress=False)  # float forecasts barely compress; stored, they load faster
 
 
-def _uncompressed_size(path: Path) -> int:
+def _check_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, shown_as: str) -> None:
+    """Refuse a member that is not a plain .npy array whose header matches its size.
+
+    Only the member's first bytes are inflated (the .npy header): an absurd shape is refused before numpy would
+    allocate it, an object dtype before anything could be unpickled.
+
+    Raises:
+        SubmissionError: one line naming the member.
+    """
+    where = f"{shown_as}: member '{info.filename[:80]}'"
+    if not info.filename.endswith(".npy") or "/" in info.filename:
+        msg = f"{where} is not a .npy array; a prediction file holds only arrays (numpy.savez)"
+        raise SubmissionError(msg)
+    if info.flag_bits & 0x1 or info.compress_type not in _COMPRESSIONS:
+        msg = f"{where} is encrypted or uses zip compression {info.compress_type}; save it with numpy.savez"
+        raise SubmissionError(msg)
     try:
-        with zipfile.ZipFile(path) as zf:
-            return sum(info.file_size for info in zf.infolist())
+        with zf.open(info) as f:
+            version = np.lib.format.read_magic(f)  # 2.0 and 3.0 share the layout of the header's length
+            fmt = np.lib.format
+            shape, _fortran, dtype = (fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0)(f)
+            header_bytes = f.tell()
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
+        msg = f"{where} is not a readable .npy array ({str(err)[:120]}); save it with numpy.savez"
+        raise SubmissionError(msg) from err
+    if dtype.hasobject:
+        msg = f"{where} holds Python objects (a pickle), which realim never loads; save plain arrays"
+        raise SubmissionError(msg)
+    data_bytes = math.prod(shape) * dtype.itemsize  # Python ints: no overflow for absurd shapes
+    if data_bytes != info.file_size - header_bytes:
+        msg = (f"{where} declares {dtype} {shape} ({data_bytes} bytes) but holds {info.file_size - header_bytes} "
+               f"bytes of data; write the file with numpy.savez")  # fmt: skip
+        raise SubmissionError(msg)
+
+
+def check_archive(path: Path, max_bytes: int, shown_as: str) -> None:
+    """Refuse a hostile .npz from its zip directory and array headers, before any array is read.
+
+    A zip bomb (members that inflate past `max_bytes`), too many members, a member that is not .npy, an object
+    (pickled) array, or a header whose shape does not match the member's size is refused here; reading a member
+    later inflates at most its declared size (zipfile stops there), so memory stays bounded by `max_bytes`. A
+    file that is not a zip archive at all is left to the validator, which names it.
+
+    Raises:
+        SubmissionError: one line naming `shown_as` and the member.
+    """
+    try:
+        zf = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError):
-        return 0  # reported by the reader
+        return  # not an archive: read_prediction says so in its own words
+    with zf:
+        members = zf.infolist()
+        if len(members) > MAX_MEMBERS:
+            msg = f"{shown_as}: {len(members)} members in the archive (a prediction file holds at most five arrays)"
+            raise SubmissionError(msg)
+        unpacked = sum(info.file_size for info in members)
+        if unpacked > max_bytes:
+            msg = (f"{shown_as}: its arrays unpack to {unpacked / 2**20:.0f} MiB, over the "
+                   f"{max_bytes / 2**20:.0f} MiB limit for prediction files")  # fmt: skip
+            raise SubmissionError(msg)
+        for info in members:
+            _check_member(zf, info, shown_as)
 
 
 def _metadata(path: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -161,10 +222,11 @@ def read_prediction(
     if not path.is_file():
         msg = f"{path}: prediction file is missing"
         raise SubmissionError(msg)
-    size = max(path.stat().st_size, _uncompressed_size(path))
+    size = path.stat().st_size
     if size > max_bytes:
         msg = f"{path}: {size / 2**20:.0f} MiB is over the {max_bytes / 2**20:.0f} MiB limit for prediction files"
         raise SubmissionError(msg)
+    check_archive(path, max_bytes, str(path))
     try:
         arrays = read_npz(path)
     except FormatError as err:

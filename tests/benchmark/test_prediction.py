@@ -1,14 +1,18 @@
 """The prediction-file validator: every way a file can be wrong gets one clear error."""
 
+import io
 import json
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 from realim.benchmark.prediction import Prediction, make_metadata, read_prediction, write_prediction
 from realim.benchmark.protocol import load_protocol
+from realim.cli import cli
 from realim.errors import SubmissionError
 from realim.io import write_npz
 from realim.typing import NDArrayF32, NDArrayStr
@@ -126,8 +130,27 @@ def test_path_only_file_is_allowed(tmp_path: Path) -> None:
 def test_pickled_content_is_refused_without_unpickling(tmp_path: Path) -> None:
     path = tmp_path / "evil.npz"
     np.savez(path, window_id=IDS, joints=np.array([object()] * 6, dtype=object))
-    with pytest.raises(SubmissionError, match="pickled objects"):
+    with pytest.raises(SubmissionError, match=r"member 'joints.npy' holds Python objects \(a pickle\)"):
         load(path)
+
+
+def test_an_absurd_array_header_is_refused_before_numpy_allocates_it(tmp_path: Path, sim_dataset: Path) -> None:
+    """A header claiming 10^12 windows over 64 bytes of data: refused from the header (numpy would try to
+    allocate 3 PB), by the validator `realim score` and the server share, as one line, exit 2 on the command line."""
+    good = write(tmp_path, arrays())
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False,
+                                                  "shape": (10**12, 15, 18, 3)})  # fmt: skip
+    path = tmp_path / "absurd.npz"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(path, "w") as dst:
+        for info in src.infolist():
+            data = header.getvalue() + bytes(64) if info.filename == "joints.npy" else src.read(info)
+            dst.writestr(info.filename, data)
+    with pytest.raises(SubmissionError, match=r"member 'joints.npy' declares float32 \(1000000000000, 15, 18, 3\)"):
+        load(path)
+    result = CliRunner().invoke(cli, ["score", str(path), "--dataset", str(sim_dataset)])
+    assert result.exit_code == 2 and "declares float32 (1000000000000, 15, 18, 3)" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("content", [b"", b"garbage", b"PK\x03\x04truncated"])
