@@ -272,6 +272,19 @@ def test_existing_output_needs_force_and_force_replaces_whole(
     assert sorted(p.name for p in tmp_path.iterdir()) == [SEQ]
 
 
+def test_depth_threads_do_not_change_a_byte(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Depth decoded serially (one worker) and by four workers finishing out of order: the same files."""
+    rec = recording(tmp_path_factory, "formats")
+    bags, db = find_recording(rec)
+    outs = {n: tmp_path / f"threads{n}" / SEQ for n in (1, 4)}
+    for n, out in outs.items():
+        convert_recording(bags, db, out, ConvertOptions(rig=rig_of("formats"), threads=n))
+    serial, threaded = digests(outs[1]), digests(outs[4])
+    assert serial == threaded and "sequence.json" in serial
+    report = json.loads((outs[4] / "sequence.json").read_text())["report"]
+    assert report["track_coverage"] > 0.5  # depth windows were sampled, not skipped
+
+
 def test_unindexed_bag_needs_the_tolerant_scan(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path) -> None:
     rec = recording(tmp_path_factory, "faulty")
     bags, db = find_recording(rec)
