@@ -4,8 +4,9 @@ the bag's messages, peak memory, accuracy against truth, and `--jobs` over sever
 Run: .venv/bin/python -m benchmarks.bench_convert [--minutes 4] [--repeats 3] [--recording DIR]
 
 The recording (default rig jiang2024 at its real resolutions, default detector noise) is simulated once into
-DIR (default $REALIM_CACHE/bench-convert or ~/.cache/realim/bench-convert) and reused. Budgets (issue 4): at
-least 10x faster than real time, within 3x of iterating every message of the bag, peak memory under 2 GB.
+DIR (default $REALIM_CACHE/bench-convert or ~/.cache/realim/bench-convert) and reused. Budgets (issue 15): at
+least 20x faster than real time, within 3x of iterating every message of the bag (wall time, 2 cores), peak memory
+under 2 GB. On a loaded machine the wall times say little; the CPU line gives the floor on 2 idle cores.
 Iterating (with realim's reader, and with rosbags' AnyReader) and converting are timed in the same run;
 converting runs as the `realim convert` command in a fresh process, whose own peak resident memory is read with
 os.wait4 (the simulator's processes that made the recording are not counted). The medians are warm (the bags
@@ -101,6 +102,7 @@ def main() -> None:
         inputs = [*map(str, bags), "--rtabmap", str(db)]
         runs = [convert_command(inputs, Path(tmp) / f"c{k}", []) for k in range(args.repeats)]
         convert_s, convert_cpu = statistics.median(r.wall_s for r in runs), statistics.median(r.cpu_s for r in runs)
+        load_after = os.getloadavg()[0]
         dropped = drop_page_cache()
         cold = convert_command(inputs, Path(tmp) / "cold", [])
         drop_page_cache()
@@ -122,13 +124,15 @@ def main() -> None:
         f"convert of {duration:.0f} s of raw recording ({size_gb:.2f} GB of bags, {count} messages), 2 cores, "
         f"median of {args.repeats}:"
     )
-    print(f"  load average at the start  {load:7.2f}     (other processes on the 2 cores)")
+    print(f"  load average at the start  {load:7.2f}     ({load_after:.2f} after the conversions; 2 cores)")
     print(f"  iterate every message      {iterate_s:7.2f} s   ({iterate_cpu:.2f} CPU s)")
     print(f"  iterate, rosbags AnyReader {rosbags_s:7.2f} s")
     print(f"  iterate + deserialise      {decoded_s:7.2f} s")
-    print(f"  realim convert (command)   {convert_s:7.2f} s   = {duration / convert_s:5.1f}x real time (budget >= 10x)")
+    print(f"  realim convert (command)   {convert_s:7.2f} s   = {duration / convert_s:5.1f}x real time (budget >= 20x)")
     print(f"  convert CPU (user+sys)     {convert_cpu:7.2f} s   (>= {convert_cpu / 2:.1f} s wall on 2 cores)")
     print(f"  convert / iterate          {convert_s / iterate_s:7.2f}     (budget <= 3)")
+    floor = convert_cpu / 2 / iterate_cpu  # every core busy with the conversion, and nothing else
+    print(f"  convert CPU / 2 / iterate CPU {floor:4.2f}     (the ratio on 2 idle cores at best)")
     print(f"  convert / iterate rosbags  {convert_s / rosbags_s:7.2f}")
     print(f"  convert / iterate+decode   {convert_s / decoded_s:7.2f}")
     print(f"  peak memory (RSS)          {max(r.peak_rss_mb for r in runs):7.0f} MB  (budget < 2048 MB; the convert "
