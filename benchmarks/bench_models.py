@@ -2,7 +2,7 @@
 
 Run:
     .venv/bin/python -m benchmarks.bench_models latency [--out runs/results/latency.json]
-    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/ [--out FILE.json]
+    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/ [--set val] [--out FILE.json]
     .venv/bin/python -m benchmarks.bench_models show FILE.json
 
 `latency` times one forecast (batch 1: PathNet + PoseNet, heatmaps and soft-argmax included, in inference
@@ -10,10 +10,11 @@ mode, from actor-frame inputs; building the local map is not included) on one co
 `compact` as trained and as the inference copy prediction uses (batch norms folded), alternately in the same
 run, and `paper`'s inference copy, and the batch-64 throughput; all medians, the batch-1 figure
 as wall time and as the process's CPU time (which the other jobs of a shared machine inflate less).
-`table` predicts and scores, on the split's test set, the baselines and every checkpoint found in the folder
-under the names docs/models.md trains them to (rows whose checkpoint is missing are skipped), for all windows,
-the windows whose future turns, and (Sim-IM) the turns within 2 m of a junction; `--out` stores them and
-`show` prints a stored file again (docs/models.md's tables are that output).
+`table` predicts and scores, on the split's test set (`--set val`: its val set, for choosing between models
+without the test set), the baselines and every checkpoint found in the folder under the names docs/models.md
+trains them to (rows whose checkpoint is missing are skipped), for all windows, the windows whose future turns,
+and (Sim-IM) the turns within 2 m of a junction; `--out` stores them and `show` prints a stored file again
+(docs/models.md's tables are that output).
 """
 
 import argparse
@@ -51,6 +52,7 @@ ROWS: tuple[tuple[str, str, MapVariant | None], ...] = (
     ("Kalman", "kalman", None),
     ("PathNet+TR", "pathnet-tr-compact.pt", None),
     ("PathNet+GRU", "pathnet-gru-compact.pt", None),
+    ("PathNet+GRU, pose network of the last of 20 epochs (shipped before)", "pathnet-gru-compact-last.pt", None),
     ("PathNet+GRU, one-hot labels (shipped before issue 12)", "pathnet-gru-compact-onehot.pt", None),
     ("PathNet (partial), trained so", "pathnet-gru-compact-partial-map.pt", None),
     ("PathNet (unknown), trained so", "pathnet-gru-compact-unknown-map.pt", None),
@@ -159,12 +161,12 @@ def _junctions(dataset: DatasetReader, truth: Truth) -> np.ndarray | None:
     return out
 
 
-def _predict(source: str, variant: MapVariant | None, folder: Path, ds: DatasetReader, split: str,
+def _predict(source: str, variant: MapVariant | None, folder: Path, ds: DatasetReader, split: str, set_name: str,
              protocol: Protocol) -> Prediction | None:  # fmt: skip
     if not source.endswith(".pt"):
-        return predict_baseline(source, ds, split, "test", protocol)
+        return predict_baseline(source, ds, split, set_name, protocol)
     path = folder / source
-    return predict_checkpoint(path, ds, split, "test", protocol, map_variant=variant) if path.is_file() else None
+    return predict_checkpoint(path, ds, split, set_name, protocol, map_variant=variant) if path.is_file() else None
 
 
 def _row(label: str, result: ScoreRecord, labels: tuple[str, ...]) -> str:
@@ -176,24 +178,25 @@ def _row(label: str, result: ScoreRecord, labels: tuple[str, ...]) -> str:
     return f"| {label} | " + " | ".join(cells) + f" | {result['collision_rate']['prediction']:.1%} |"
 
 
-def table(dataset: Path, folder: Path, split: str, protocol_name: str, out: Path | None) -> None:
-    """Print (and store as JSON, `show` prints it again) the results tables: all test windows, turning windows,
-    turns at junctions."""
+def table(dataset: Path, folder: Path, split: str, set_name: str, protocol_name: str, out: Path | None) -> None:
+    """Print (and store as JSON, `show` prints it again) the results tables of one of the split's sets (`test`,
+    or `val` to select models without touching the test set): all its windows, turning windows, turns at
+    junctions."""
     protocol = load_protocol(protocol_name)
     ds = open_dataset(dataset)
-    truth = load_truth(ds, split, "test", protocol)
+    truth = load_truth(ds, split, set_name, protocol)
     turning = turning_windows(truth.history, truth.future, protocol)
     junction = _junctions(ds, truth)
-    subsets: dict[str, np.ndarray] = {"all test windows": np.ones(turning.size, dtype=bool), "turning": turning}
+    subsets: dict[str, np.ndarray] = {f"all {set_name} windows": np.ones(turning.size, dtype=bool), "turning": turning}
     if junction is not None:
         subsets[f"turning within {JUNCTION_RADIUS_M:g} m of a junction"] = turning & junction
     for name in [k for k, mask in subsets.items() if not mask.any()]:
-        print(f"(no {name} windows in the test set)")
+        print(f"(no {name} windows in the {set_name} set)")
         del subsets[name]
     rows: dict[str, list[str]] = {name: [] for name in subsets}
     labels = protocol.labels
     for label, source, variant in ROWS:
-        pred = _predict(source, variant, folder, ds, split, protocol)
+        pred = _predict(source, variant, folder, ds, split, set_name, protocol)
         if pred is None:
             print(f"(skipped {label}: no {folder / source})")
             continue
@@ -204,7 +207,7 @@ def table(dataset: Path, folder: Path, split: str, protocol_name: str, out: Path
     record = {
         "tables": [
             {
-                "title": f"{split} split, test set ({', '.join(truth.index.sequence_ids)}), {name}: "
+                "title": f"{split} split, {set_name} set ({', '.join(truth.index.sequence_ids)}), {name}: "
                 f"{int(subsets[name].sum())} windows, protocol {protocol.name}, mm",
                 "header": head + " | collisions |",
                 "columns": 2 * len(labels) + 2,
@@ -239,6 +242,7 @@ def main() -> None:
     t.add_argument("--dataset", type=Path, required=True)
     t.add_argument("--checkpoints", type=Path, required=True, help="folder of the trained checkpoints")
     t.add_argument("--split", default="default")
+    t.add_argument("--set", dest="set_name", default="test", choices=("test", "val"))
     t.add_argument("--protocol", default="realim-v1")
     t.add_argument("--out", type=Path, help="store the tables (JSON)")
     sh = sub.add_parser("show")
@@ -247,7 +251,7 @@ def main() -> None:
     if args.what == "latency":
         latency(args.out)
     elif args.what == "table":
-        table(args.dataset, args.checkpoints, args.split, args.protocol, args.out)
+        table(args.dataset, args.checkpoints, args.split, args.set_name, args.protocol, args.out)
     else:
         show(json.loads(args.file.read_text()))
 
