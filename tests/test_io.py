@@ -106,7 +106,7 @@ def test_shipped_documents_by_name_or_files_by_path(tmp_path: Path) -> None:
     mine.write_text('{"name": "mine"}')
     assert read_shipped_or_file(mine, "realim.benchmark.protocols", "protocol") == ({"name": "mine"}, str(mine))
     with pytest.raises(
-        FormatError, match=r"no protocol 'nope': not a shipped protocol \(paper, realim-v1\) nor a file"
+        FormatError, match=r"no protocol 'nope': not a shipped protocol \(eth-ucy, paper, realim-v1\) nor a file"
     ):
         read_shipped_or_file("nope", "realim.benchmark.protocols", "protocol")
     mine.write_text("{broken")
