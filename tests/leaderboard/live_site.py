@@ -5,7 +5,8 @@ Phases of the site, on a split of the small simulated dataset whose test set hol
 set one (a phase that is not hidden serves every window, so it may not share a sequence with a hidden one):
 - `test`: hidden (the protocol's hidden rule) on the test set, public and private halves;
 - `closed`: the same, closed in the past (its private half is public now);
-- `open`: every window of the val set (not hidden), no private half, small limits and a 1 MiB upload cap;
+- `open`: every window of the val set (not hidden), no private half, small limits and a 1 MiB upload cap; no
+  follow-ahead board (most tests submit here; the board's own tests use `one`, the same set);
 - `one`: every window of the val set, one submission per team in all.
 """
 
@@ -144,7 +145,7 @@ def start_live(sim_dataset: Path, root: Path, database: str | None = None) -> It
     split = str(_split_file(sim_dataset, root / "lb-split.json"))
     phases = (
         PhaseConfig(name="open", split=split, set_name="val", hidden=False, private_share=0.0, max_upload_mb=1,
-                    limits=Limits(per_day=4, total=6, in_flight=3)),
+                    limits=Limits(per_day=4, total=6, in_flight=3), followahead=False),
         PhaseConfig(name="test", split=split, hidden=True, private_share=0.5),
         PhaseConfig(name="closed", split=split, hidden=True, private_share=0.5, opens=PAST,
                     closes=PAST + dt.timedelta(days=1)),

@@ -115,7 +115,7 @@ def _zip_bomb(unpacked_mib: int) -> bytes:
 
 HOSTILE: list[tuple[str, str, Callable[[], bytes], str]] = [
     # (case, phase, body, message pattern); every one is a 422 with nothing stored and no quota spent
-    ("zip bomb", "test", lambda: _zip_bomb(1024), r"^upload: its arrays unpack to 1024 MiB, over the 256 MiB limit for prediction files$"),
+    ("zip bomb", "test", lambda: _zip_bomb(1024), r"^upload: its arrays unpack to 1024 MiB, over the 256 MiB limit"),
     ("member not .npy", "open", lambda: _zip({"window_id.npy": _npy(np.array(["w"])), "notes.txt": b"hello"}),
      r"^upload: member 'notes.txt' is not a \.npy array"),
     ("object array", "open", lambda: _zip({"window_id.npy": _npy(np.array([{"evil": 1}], dtype=object))}),

@@ -41,7 +41,7 @@ def row_of(body: dict[str, Any], method: str) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def open_record(live: Live) -> dict[str, Any]:
-    """The cv file of the `open` phase (every window of the val set) scored on the task independently."""
+    """The cv file of the `one` phase (every window of the val set) scored on the task independently."""
     ds = open_dataset(live.dataset)
     return dict(score_followahead(live.prediction("cv"), ds, live.split, "val", PROTOCOL))
 
@@ -50,7 +50,7 @@ def test_the_board_ranks_dp_forecast_on_tracking_time_between_the_bounds(
     live: Live, open_record: dict[str, Any]
 ) -> None:
     live.wait_idle()
-    body = board(live, "open")
+    body = board(live, "one")
     assert body["primary_column"] == "tracking_time" and body["windows"] == "every"
     times = [r["values"]["tracking_time"] for r in body["rows"]]
     assert times == sorted(times, reverse=True) and [r["rank"] for r in body["rows"]] == list(range(1, len(times) + 1))
@@ -96,17 +96,17 @@ def test_the_private_half_waits_for_the_close_and_is_shown_after(live: Live) -> 
 
 def test_the_pages_show_the_board_and_each_submissions_figures(live: Live, open_record: dict[str, Any]) -> None:
     live.wait_idle()
-    body = board(live, "open")
+    body = board(live, "one")
     cv = row_of(body, "cv")
     with live.client() as client:
-        page = client.get("/phases/open/followahead")
+        page = client.get("/phases/one/followahead")
         sub = client.get(f"/submissions/{cv['submission']}")
-        main = client.get("/phases/open")
+        main = client.get("/phases/one")
     assert page.status_code == 200 and sub.status_code == 200
     html = page.text
     assert html.index("DP + ground truth (upper bound)") < html.index(">cv<") < html.index("myopic (EKF, lower bound)")
     assert f"{cv['values']['tracking_time']:.3f}" in html
-    assert 'href="/phases/open/followahead?subset=public"' in main.text
+    assert 'href="/phases/one/followahead?subset=public"' in main.text
     assert "Follow-ahead task" in sub.text
     for key in CONTROLLERS:
         assert f"{open_record['overall'][key]['tracking_time']:.3f}" in sub.text

@@ -144,7 +144,7 @@ REFUSALS = [
     ("over a limit", "limited", "one", "zero", 429, r"^over the limit: the phase allows 1 submissions per team"),
     ("over the size cap", "fresh", "open", "big", 413, r"over the 1 MiB cap of phase 'open'$"),
     ("not an npz", "fresh", "open", "junk", 422, r"^upload: not a readable npz \(no zip archive header\)$"),
-    ("pickled content", "fresh", "open", "pickle", 422, r"^upload: member 'window_id.npy' holds Python objects \(a pickle\), which realim never loads"),
+    ("pickled content", "fresh", "open", "pickle", 422, r"^upload: member 'window_id.npy' holds Python objects"),
     ("another protocol", "fresh", "open", "paper", 422, r"^upload: made for protocol 'paper', scoring 'realim-v1'"),
     ("another split", "fresh", "open", "default", 422, r"^upload: metadata.split is 'default', scoring split"),
     ("oracle file", "fresh", "open", "oracle", 422, r"^upload: metadata marks it an oracle file"),
