@@ -40,6 +40,9 @@ def _fuzz(operation: schemathesis.APIOperation[Any, Any, Any, Any], mode: Genera
     run()
 
 
+# The document and the routes are the same on both databases, whose behaviour the other server tests cover; fuzzing
+# once keeps the suite's time (6 examples x 2 kinds x every operation, per caller).
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
 @pytest.mark.parametrize("who", WHO)
 def test_every_operation_answers_as_its_openapi_document_declares(live: Live, who: str) -> None:
     schema = schemathesis.openapi.from_url(f"{live.url}/api/v1/openapi.json")

@@ -14,7 +14,7 @@ TEAMS, FILES, READERS = 5, 4, 10
 LIMITS = Limits(per_day=2, total=5, in_flight=100)  # of 4 files, exactly 2 accepted per team
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("workers", [2])  # two workers race for the jobs; benchmarks/bench_server_load.py runs 1 and 2
 def test_under_load_quotas_are_exact_each_accepted_file_is_scored_once_and_nothing_fails(
     sim_dataset: Path, database_url: str, tmp_path: Path, workers: int
 ) -> None:
