@@ -34,7 +34,7 @@ from sqlalchemy.orm import Session
 from test_submissions import _new_team, _snapshot, _zip
 
 from realim.benchmark.prediction import read_prediction, write_prediction
-from realim.leaderboard.models import Phase, Result, State, Submission, Team, Token
+from realim.leaderboard.models import Kind, Phase, Result, State, Submission, Team, Token
 from realim.leaderboard.queue import event
 from realim.leaderboard.server import Spawned, spawn
 from realim.leaderboard.web import SESSION_COOKIE
@@ -238,6 +238,11 @@ def _plant_failure(live: Live, secret_message: str, folder: Path) -> tuple[int, 
             event(session, failed_id, State.FAILED, secret_message)
             result = session.get_one(Result, session.get_one(Submission, scored["submission"]).result_id)
             private = (_floats(result.private) | _floats(result.record)) - _floats(result.public)
+            # figures every file of the set shares (those of the truth alone) are on the hosted rows' public pages
+            # of the closed phase by design; a leak is a figure of this file
+            hosted = sql_select(Result).join(Submission, Submission.result_id == Result.id)
+            for other in session.scalars(hosted.where(Submission.kind != Kind.PARTICIPANT.value)):
+                private -= _floats(other.record)
     finally:
         db.dispose()
     return failed_id, {f for f in private if abs(f) > 1.0}  # 0.0, 1.0, rates: in every body; figures are unique
