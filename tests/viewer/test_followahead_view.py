@@ -128,6 +128,7 @@ def test_a_browser_shows_the_plan_and_the_drive_as_arrows(app: ViewerApp, tmp_pa
 
     with chromium(width=960, height=600) as page:
         page.open(app.url)
+        app.select_window(int(fc.windows_of(app.view.id)[5]))  # again, with the page connected: sent to it live
         page.wait_for(tmp_path / "followahead.png", shows_arrows)  # raises if the arrows never show
 
 
