@@ -37,7 +37,7 @@ def export_group() -> None:
     "--columns",
     default="t,id,x,y",
     show_default=True,
-    help="Role of each column by position: t, id, x, y, z, or - to ignore one (ETH/UCY: t,id,x,y).",
+    help="Role of each column by position: t, id, x, y, z, heading (radians), or - to ignore one (ETH/UCY: t,id,x,y).",
 )
 @click.option("--delimiter", default=None, help="Column separator (default: ',' for .csv, else whitespace).")
 @click.option("--header-lines", type=click.IntRange(0), default=0, show_default=True, help="Lines to skip per file.")

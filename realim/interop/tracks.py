@@ -1,11 +1,17 @@
 """Path-only trajectory files with an optional map -> a realim dataset (`realim import tracks`).
 
 ETH/UCY-style pedestrian files (`frame ped x y`, whitespace, 2.5 Hz), lab and mall tracking exports (CSV with
-a header) arrive as rows of (time, track id, x, y[, z]). Each track becomes one robot-less, path-only format
-v1.1 sequence (`joints_present` [17]: the root alone), split where the track has a gap longer than
-`max_gap_s`; every sequence of one import shares the building's map (a shared environment). The map is a ROS
-map_server YAML, or an image with its resolution, origin and free colour; without one, an all-unknown map
+a header) arrive as rows of (time, track id, x, y[, z][, heading]). Each track becomes one robot-less,
+path-only format v1.1 sequence (`joints_present` [17]: the root alone), split where the track has a gap longer
+than `max_gap_s`; every sequence of one import shares the building's map (a shared environment). The map is a
+ROS map_server YAML, or an image with its resolution, origin and free colour; without one, an all-unknown map
 covering the tracks.
+
+The format has no field for a per-frame facing, so a `heading` column (yaw about +z in `map`, radians) is kept
+the way realim keeps facing for skeletons: in the hips. The left and right hip are written `HIP_HALF_WIDTH_M`
+either side of the root across the heading (`joints_present` [11, 12, 17]), so the protocols' hip fallback for
+windows that stand still (`realim.benchmark.windows.actor_yaw`: left hip minus right hip, turned -90 deg)
+recovers the heading.
 """
 
 import math
@@ -24,7 +30,7 @@ from realim.errors import FormatError
 from realim.format.dataset import dataset_writer
 from realim.format.maps import FREE, FREE_THRESH, OCCUPIED, OCCUPIED_THRESH, UNKNOWN, OccupancyGrid, read_map, read_pgm
 from realim.format.sequence import HumanTrack, SequenceData, SequenceMeta
-from realim.format.skeleton import NUM_JOINTS, ROOT
+from realim.format.skeleton import NUM_JOINTS, ROOT, Joint
 from realim.interop.provenance import file_record, realim_name
 from realim.typing import NDArrayF32, NDArrayF64
 
@@ -44,6 +50,9 @@ __all__ = [
 _NO_MAP_MARGIN_M: Final = 2.0  # the all-unknown map reaches this far beyond the tracks
 _NO_MAP_RESOLUTION_M: Final = 0.1
 GAP_STEPS: Final = 3.0  # without --max-gap: a step longer than this many median steps splits a track
+HIP_HALF_WIDTH_M: Final = 0.1  # a heading is kept as hips this far either side of the root
+HEADING_LIMIT_RAD: Final = 2.0 * math.pi  # headings in [-pi, pi] and [0, 2 pi] are both accepted
+HEADING_JOINTS: Final = (int(Joint.LEFT_HIP), int(Joint.RIGHT_HIP), ROOT)  # joints_present with a heading
 
 
 @unique
@@ -55,6 +64,7 @@ class Role(StrEnum):
     X = "x"
     Y = "y"
     Z = "z"  # root height; without it, `root_height_m`
+    HEADING = "heading"  # facing, yaw about +z in `map`, radians; kept as the hips (see the module docstring)
     SKIP = "-"  # a column the importer ignores
 
 
@@ -67,7 +77,7 @@ class FreeColour(StrEnum):
 
 
 def parse_columns(spec: str) -> tuple[Role, ...]:
-    """Column roles from `--columns`, e.g. "t,id,x,y" (ETH/UCY) or "id,-,t,x,y,z".
+    """Column roles from `--columns`, e.g. "t,id,x,y" (ETH/UCY), "id,-,t,x,y,z" or "t,id,x,y,heading".
 
     Raises:
         FormatError: an unknown role, a role twice, or t, id, x or y missing.
@@ -141,12 +151,14 @@ class TrackTable:
         t_s: (R,) float64 seconds.
         track: (R,) track ids as text.
         xyz_m: (R, 3) float64 root positions in the map frame, metres.
+        heading_rad: (R,) float64 facing, yaw about +z in `map`, radians; None without a heading column.
     """
 
     path: Path
     t_s: NDArrayF64
     track: tuple[str, ...]
     xyz_m: NDArrayF64
+    heading_rad: NDArrayF64 | None = None
 
 
 @dataclass(frozen=True)
@@ -157,11 +169,13 @@ class TrackPiece:
         track: the track id.
         t_s: (N,) strictly increasing seconds.
         xyz_m: (N, 3) root positions, metres.
+        heading_rad: (N,) facing, yaw about +z in `map`, radians; None without a heading column.
     """
 
     track: str
     t_s: NDArrayF64
     xyz_m: NDArrayF64
+    heading_rad: NDArrayF64 | None = None
 
 
 @dataclass(frozen=True)
@@ -196,14 +210,14 @@ def read_track_file(path: Path, options: TrackOptions) -> TrackTable:
     """Read one track file's rows.
 
     Raises:
-        FormatError: a row with the wrong number of columns or a value that is not a finite number (the line
-            is named), or no rows.
+        FormatError: a row with the wrong number of columns, a value that is not a finite number or a heading
+            outside +-HEADING_LIMIT_RAD (the line is named), or no rows.
     """
     delimiter = options.delimiter if options.delimiter is not None else ("," if path.suffix == ".csv" else None)
     roles = options.columns
     width = len(roles)
     col = {role: roles.index(role) for role in roles if role is not Role.SKIP}
-    numeric = [r for r in (Role.TIME, Role.X, Role.Y, Role.Z) if r in col]
+    numeric = [r for r in (Role.TIME, Role.X, Role.Y, Role.Z, Role.HEADING) if r in col]
     values: list[list[float]] = []
     tracks: list[str] = []
     lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
@@ -220,7 +234,10 @@ def read_track_file(path: Path, options: TrackOptions) -> TrackTable:
             msg = f"{path}:{number}: not a number ({err}); skip a header row with --header-lines 1"
             raise FormatError(msg) from err
         if not all(math.isfinite(v) for v in row):
-            msg = f"{path}:{number}: a time or coordinate is not finite"
+            msg = f"{path}:{number}: a time, coordinate or heading is not finite"
+            raise FormatError(msg)
+        if Role.HEADING in col and abs(yaw_rad := row[numeric.index(Role.HEADING)]) > HEADING_LIMIT_RAD:
+            msg = f"{path}:{number}: heading {yaw_rad:g} is not an angle in radians (|heading| <= 2 pi); degrees?"
             raise FormatError(msg)
         values.append(row)
         tracks.append(_track_id(cells[col[Role.TRACK]]))
@@ -234,7 +251,8 @@ def read_track_file(path: Path, options: TrackOptions) -> TrackTable:
     xyz[:, 1] = arr[:, numeric.index(Role.Y)] * options.length_scale_m
     xyz[:, 2] = z
     t = arr[:, numeric.index(Role.TIME)] * options.time_scale_s + options.time_offset_s
-    return TrackTable(path=path, t_s=t, track=tuple(tracks), xyz_m=xyz)
+    heading = arr[:, numeric.index(Role.HEADING)] if Role.HEADING in col else None
+    return TrackTable(path=path, t_s=t, track=tuple(tracks), xyz_m=xyz, heading_rad=heading)
 
 
 def split_tracks(table: TrackTable, max_gap_s: float | None) -> list[TrackPiece]:
@@ -263,7 +281,8 @@ def split_tracks(table: TrackTable, max_gap_s: float | None) -> list[TrackPiece]
     for tid, rows in by_track.items():
         cuts = np.flatnonzero(np.diff(table.t_s[rows]) > gap_s + 1e-9) + 1
         for part in np.split(rows, cuts):
-            pieces.append(TrackPiece(track=tid, t_s=table.t_s[part], xyz_m=table.xyz_m[part]))
+            heading = None if table.heading_rad is None else table.heading_rad[part]
+            pieces.append(TrackPiece(track=tid, t_s=table.t_s[part], xyz_m=table.xyz_m[part], heading_rad=heading))
     return pieces
 
 
@@ -309,13 +328,23 @@ def unknown_grid(xy_m: NDArrayF64) -> OccupancyGrid:
 
 
 def _human(piece: TrackPiece) -> HumanTrack:
-    """A path-only track: the root alone, every other joint NaN with confidence 0."""
+    """A path-only track: the root, with a heading also the hips across it; every other joint NaN, confidence 0."""
     n = piece.t_s.size
     joints: NDArrayF32 = np.full((n, NUM_JOINTS, 3), np.nan, dtype=np.float32)
     joints[:, ROOT] = piece.xyz_m
     conf: NDArrayF32 = np.zeros((n, NUM_JOINTS), dtype=np.float32)
-    conf[:, ROOT] = 1.0
+    if piece.heading_rad is not None:
+        # facing (cos h, sin h); the person's left is that turned +90 deg: (-sin h, cos h), level with the root
+        left = np.stack([-np.sin(piece.heading_rad), np.cos(piece.heading_rad), np.zeros(n)], axis=-1)
+        joints[:, Joint.LEFT_HIP] = piece.xyz_m + HIP_HALF_WIDTH_M * left
+        joints[:, Joint.RIGHT_HIP] = piece.xyz_m - HIP_HALF_WIDTH_M * left
+    conf[:, _joints_present(piece)] = 1.0
     return HumanTrack(t=piece.t_s.copy(), joints_map=joints, conf=conf, interpolated=np.zeros(n, dtype=bool))
+
+
+def _joints_present(piece: TrackPiece) -> tuple[int, ...]:
+    """The joints a piece's sequence carries: the root, and the hips where the file has a heading."""
+    return (ROOT,) if piece.heading_rad is None else HEADING_JOINTS
 
 
 def _piece_ids(kept: Sequence[tuple[TrackTable, TrackPiece]]) -> list[str]:
@@ -404,7 +433,7 @@ def import_tracks(
                 building=building,
                 actor=realim_name(f"{table.path.stem}.{piece.track}"),
                 rig="tracks",
-                joints_present=(ROOT,),
+                joints_present=_joints_present(piece),
                 source=provenance,
                 report={
                     "dropped_frames": {},

@@ -14,7 +14,7 @@ from realim.benchmark.protocol import Protocol
 from realim.benchmark.windows import split_index
 from realim.errors import ProtocolError
 from realim.format.dataset import DatasetReader
-from realim.format.skeleton import ROOT
+from realim.format.skeleton import NUM_JOINTS, ROOT
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayFloat
 
 __all__ = [
@@ -164,6 +164,11 @@ def predict_baseline(method: str, dataset: DatasetReader, split: str, set_name: 
     else:
         joints = future.copy()
         description = "ground-truth futures (oracle): for pipeline checks only; the benchmark refuses it"
+    limbs = np.delete(np.isfinite(joints), ROOT, axis=2)
+    if not limbs.all():
+        # partial skeletons (a track's heading kept as hips, GTA-IM without the face): a prediction file forecasts
+        # every limb or none, so forecast the root alone (path-only)
+        joints[:, :, np.arange(NUM_JOINTS) != ROOT] = np.nan
     meta = make_metadata(
         protocol=protocol,
         split=split,

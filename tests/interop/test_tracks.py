@@ -144,7 +144,7 @@ def test_a_map_server_yaml_is_the_map(eth: tuple[Path, dict[int, np.ndarray]], t
     [
         ("0 1 1.0 2.0\n10 1 1.5\n", (), "biwi.txt:2: 3 columns, but --columns names 4"),
         ("frame ped x y\n0 1 1.0 2.0\n", (), "biwi.txt:1: not a number"),
-        ("0 1 1.0 nan\n10 1 1.5 2.0\n", (), "biwi.txt:1: a time or coordinate is not finite"),
+        ("0 1 1.0 nan\n10 1 1.5 2.0\n", (), "biwi.txt:1: a time, coordinate or heading is not finite"),
         ("0 1 1.0 2.0\n0 1 1.5 2.0\n", (), "track '1' has two rows at the same time"),
         ("0 1 1.0 2.0\n", (), "no track has 2 or more frames"),
         ("0 1 1.0 2.0\n10 1 1.5 2.0\n", ("--columns", "t,id,x"), "needs t, id, x and y once each (missing y)"),
