@@ -14,10 +14,17 @@ from pathlib import Path
 import numpy as np
 
 from realim.converters.cameras import mounted_from_calibration
-from realim.converters.environment import CloudParams, OccupancyMapSource, keyframe_cloud, map_from_cloud
+from realim.converters.environment import (
+    CloudParams,
+    MapFallback,
+    OccupancyMapSource,
+    keyframe_cloud,
+    map_from_cloud,
+)
 from realim.converters.keyframes import front_keyframes
 from realim.converters.poses import KeyframePoses
 from realim.converters.robot import database_keyframes
+from realim.errors import ConvertError
 from realim.format.camera import MountedCamera
 from realim.format.keyframes import Keyframe
 from realim.format.maps import OccupancyGrid
@@ -41,7 +48,7 @@ class DatabaseProducts:
         map_from: where the map came from.
         front: the front keyframe images, in time order.
         front_camera: the front camera from the first stored calibration, None if there is none usable.
-        warnings: the conversion's warnings (a map rasterised from the cloud).
+        warnings: the conversion's warnings (a map assembled from local grids or rasterised from the cloud).
         db_warnings: the database's, after those of reading nodes and poses (which the main connection reports).
         pose_warnings: the database's warnings up to reading nodes and poses (opening it included).
         optimised: the keyframes were placed at rtabmap's optimised poses (False: odometry, Node.pose).
@@ -77,6 +84,41 @@ def _local_grid_map(db: RtabmapDatabase, keyframes: KeyframePoses) -> OccupancyG
     return map_from_local_grids(cells, grids[0].cell_m)
 
 
+def _fallback_map(
+    db: RtabmapDatabase, keyframes: KeyframePoses, cloud: PointCloud, fallback: MapFallback, rig: dict[str, str]
+) -> tuple[OccupancyGrid, OccupancyMapSource, str]:
+    """The map of a database without Admin.opt_map, where it came from, and the warning saying so.
+
+    Raises:
+        ConvertError: local grids forced but no keyframe has one.
+    """
+    if fallback is not MapFallback.CLOUD and (grid := _local_grid_map(db, keyframes)) is not None:
+        return (
+            grid,
+            OccupancyMapSource.LOCAL_GRIDS,
+            "no Admin.opt_map: the occupancy map is assembled from the keyframes' local grids",
+        )
+    if fallback is MapFallback.LOCAL_GRIDS:
+        msg = (
+            f"{db.path}: no Admin.opt_map and no keyframe has a local grid (Data.ground_cells / obstacle_cells); "
+            "use --map-fallback cloud or auto"
+        )
+        raise ConvertError(msg)
+    why = "(--map-fallback cloud)" if fallback is MapFallback.CLOUD else "and no keyframe has a local grid:"
+    warning = f"no Admin.opt_map {why} the occupancy map is rasterised from the cloud (Grid/* height limits)"
+    return map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig)), OccupancyMapSource.CLOUD, warning
+
+
+def _no_cloud_message(db: RtabmapDatabase, keyframes: KeyframePoses, err: ConvertError) -> str:
+    """Why a database gave no cloud, naming the database, and saying when it holds no map either."""
+    if db.optimized_map() is not None or next(db.local_grids(keyframes.ids), None) is not None:
+        return f"{db.path}: {err}"
+    return (
+        f"{db.path}: no keyframe depth gave a point, and there is no Admin.opt_map and no local grid: neither a cloud "
+        "nor a map to make; record with rtabmap keeping its sensor data (Mem/BinDataKept true, not localisation mode)"
+    )
+
+
 def from_database(
     database: Path,
     params: CloudParams,
@@ -84,10 +126,10 @@ def from_database(
     keyframes_at_most: int,
     stop: threading.Event,
     *,
-    local_grids: bool = False,
+    map_fallback: MapFallback = MapFallback.AUTO,
     min_confidence: int = 0,
 ) -> DatabaseProducts:
-    """Cloud from the keyframes, map from opt_map (else local grids if asked, else the cloud), front images, camera.
+    """Cloud from the keyframes, map from opt_map (else `map_fallback`), front images, camera.
 
     Args:
         database: the rtabmap database (opened read-only here).
@@ -95,12 +137,14 @@ def from_database(
         rig_parameters: the rig's rtabmap parameters (`Grid/*` height limits where the database has no `Info`).
         keyframes_at_most: front keyframe images kept at most.
         stop: once set, no more keyframes are read (the result is then not used).
-        local_grids: without opt_map, assemble the map from the keyframes' local grids where they have them.
+        map_fallback: without opt_map, where the map comes from: the keyframes' local grids at their poses
+            where any has one, else the cloud (auto), or forced.
         min_confidence: depth pixels whose Data.depth_confidence (0-100) is below this are left out of the
             cloud (rtabmap-export's confidence threshold; 0: all).
 
     Raises:
-        ConvertError: the database cannot be read, has no node, or no keyframe gives a point.
+        ConvertError: the database cannot be read, has no node, no keyframe gives a point, or, without opt_map,
+            no local grid where they are forced.
     """
     with RtabmapDatabase(database) as db:
         keyframes, optimised = database_keyframes(db)
@@ -113,17 +157,14 @@ def from_database(
                 used.append(k.id)
                 yield pose[k.id], _confident_depth(k, min_confidence), k.rgb, k.calibration[0]
 
-        cloud = keyframe_cloud(frames(), params)
-        grid = db.optimized_map()
-        warnings = []
-        map_from = OccupancyMapSource.OPT_MAP
-        if grid is None and local_grids and (grid := _local_grid_map(db, keyframes)) is not None:
-            warnings.append("no Admin.opt_map: the occupancy map is assembled from the keyframes' local grids")
-            map_from = OccupancyMapSource.LOCAL_GRIDS
+        try:
+            cloud = keyframe_cloud(frames(), params)
+        except ConvertError as err:
+            raise ConvertError(_no_cloud_message(db, keyframes, err)) from err
+        grid, map_from, warnings = db.optimized_map(), OccupancyMapSource.OPT_MAP, []
         if grid is None:
-            warnings.append("no Admin.opt_map: the occupancy map is rasterised from the cloud (Grid/* height limits)")
-            grid = map_from_cloud(cloud, GridParams.from_parameters(db.parameters or rig_parameters))
-            map_from = OccupancyMapSource.CLOUD
+            grid, map_from, warning = _fallback_map(db, keyframes, cloud, map_fallback, rig_parameters)
+            warnings.append(warning)
         front = front_keyframes(db, keyframes, keyframes_at_most)
         models = db.first_calibration()  # the camera model only: no image decoded again
         camera = mounted_from_calibration(models[0]) if models else None

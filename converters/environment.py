@@ -3,14 +3,17 @@
 The cloud back-projects each keyframe's depth (decimated, within range) with its calibration, moves it into
 `map` with the keyframe's optimised pose, and averages it into 5 cm voxels; voxels supported by a single
 depth point are dropped as isolated noise. The map is
-rtabmap's own (Admin.opt_map) when the database has it, else rasterised from the cloud like rtabmap's
-`Grid/FromDepth` grids: points below `Grid/MaxGroundHeight` are free floor, points between it and
-`Grid/MaxObstacleHeight` obstacles; an obstacle wins over floor in the same cell.
+rtabmap's own (Admin.opt_map) when the database has it. Without it (an older rtabmap, or no clean shutdown)
+the map is assembled as rtabmap assembles it, from the keyframes' local grids at their poses
+(`realim.raw.rtabmap.grid.map_from_local_grids`); only where no keyframe has a local grid is it rasterised
+from the cloud like rtabmap's `Grid/FromDepth` grids: points below `Grid/MaxGroundHeight` are free floor,
+points between it and `Grid/MaxObstacleHeight` obstacles; an obstacle wins over floor in the same cell
+(`MapFallback` forces either).
 """
 
 from collections.abc import Iterator
 from dataclasses import dataclass
-from enum import StrEnum
+from enum import StrEnum, unique
 from typing import Final
 
 import numpy as np
@@ -22,15 +25,28 @@ from realim.raw.rtabmap.codecs import Calibration
 from realim.raw.rtabmap.grid import GridParams, backproject, grid_from_cells, height_classes
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayU8
 
-__all__ = ["CloudParams", "OccupancyMapSource", "VoxelGrid", "keyframe_cloud", "map_from_cloud"]
+__all__ = ["CloudParams", "MapFallback", "OccupancyMapSource", "VoxelGrid", "keyframe_cloud", "map_from_cloud"]
 
 
 class OccupancyMapSource(StrEnum):
     """Where a converted sequence's occupancy map came from."""
 
     OPT_MAP = "opt_map"  # rtabmap's own (Admin.opt_map, written on a clean shutdown)
-    LOCAL_GRIDS = "local_grids"  # assembled from the keyframes' local grids (`realim map`; the converter does not)
+    LOCAL_GRIDS = "local_grids"  # assembled from the keyframes' local grids at their poses, as rtabmap does
     CLOUD = "cloud"  # rasterised from the environment cloud (`map_from_cloud`)
+
+
+@unique
+class MapFallback(StrEnum):
+    """Where the occupancy map comes from when the database has no Admin.opt_map (`--map-fallback`).
+
+    On simulated databases with opt_map removed the local grids' map agrees better with the truth than the
+    cloud's, knowing far more free space (docs/convert.md gives the figures), so they are the default.
+    """
+
+    AUTO = "auto"  # the keyframes' local grids where any has one, else the cloud
+    LOCAL_GRIDS = "local_grids"  # the local grids; refused when no keyframe has one
+    CLOUD = "cloud"  # rasterised from the cloud, even where local grids exist
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 from dataclasses import dataclass, field
 
 from realim.converters.detector import KeypointDetector
-from realim.converters.environment import CloudParams
+from realim.converters.environment import CloudParams, MapFallback
 from realim.converters.keyframes import KEYFRAMES_PER_CAMERA
 from realim.converters.lift import LiftParams
 from realim.errors import ConvertError
@@ -28,6 +28,7 @@ class ConvertOptions:
         cloud: environment cloud settings.
         threads: threads decoding depth images.
         keyframes: keyframe images kept per camera at most (`KEYFRAME_GAP_S` apart at least); 0 keeps none.
+        map_fallback: where the occupancy map comes from when the database has no Admin.opt_map.
         progress: show a progress bar.
     """
 
@@ -42,6 +43,7 @@ class ConvertOptions:
     cloud: CloudParams = field(default_factory=CloudParams)
     threads: int = 2
     keyframes: int = KEYFRAMES_PER_CAMERA
+    map_fallback: MapFallback = MapFallback.AUTO
     progress: bool = False
 
     def __post_init__(self) -> None:

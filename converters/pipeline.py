@@ -154,7 +154,13 @@ def convert_recording(bags: Seq[Path], database: Path, out: Path, options: Conve
     env_pool, stop = ThreadPoolExecutor(1), threading.Event()
     try:
         products = env_pool.submit(
-            from_database, database, options.cloud, options.rig.rtabmap_parameters, options.keyframes, stop
+            from_database,
+            database,
+            options.cloud,
+            options.rig.rtabmap_parameters,
+            options.keyframes,
+            stop,
+            map_fallback=options.map_fallback,
         )
         with Recording(bags, tolerant=options.tolerant) as rec, RtabmapDatabase(database) as db:
             done = _convert_open(rec, db, products, options)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from realim.cli.options import existing_path, keyframes_option, new_path
+from realim.cli.options import existing_path, keyframes_option, map_fallback_option, new_path
 
 if TYPE_CHECKING:
     from realim.converters.options import ConvertOptions
@@ -91,6 +91,7 @@ def _convert_folders_on_cluster(folders: list[Path], out: Path, options: "Conver
     "needs the 'cluster' extra).",
 )
 @keyframes_option
+@map_fallback_option
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def convert(
     inputs: tuple[Path, ...],
@@ -106,6 +107,7 @@ def convert(
     detector_weights: Path | None,
     jobs: int,
     keyframes: int,
+    map_fallback: str,
     quiet: bool,
 ) -> None:
     """Convert raw recordings (ROS1/ROS2 bags or MCAP + rtabmap database) into canonical sequences.
@@ -121,6 +123,7 @@ def convert(
     """
     from realim.converters.convert import ConvertOptions, convert_recording, find_recording
     from realim.converters.detector import load_detector
+    from realim.converters.environment import MapFallback
     from realim.errors import ConvertError
     from realim.raw.rig import load_rig
 
@@ -133,6 +136,7 @@ def convert(
         force=force,
         detector=load_detector(detector, detector_weights) if detector else None,
         keyframes=keyframes,
+        map_fallback=MapFallback(map_fallback),
         progress=not quiet,
     )
     folders = [p for p in inputs if _is_recording_folder(p)]

@@ -2,8 +2,8 @@
 
 The point cloud from the keyframes' depth and calibration at their optimised poses (odometry poses where the
 database has none), and the occupancy map from rtabmap's `Admin.opt_map`, else its keyframes' local grids, else
-rasterised from the cloud: the converters' own environment code (converters/database.py), so a map made here
-equals the one `realim convert` gives the recording.
+rasterised from the cloud (`--map-fallback` forces either): the converters' own environment code
+(converters/database.py), so a map made here equals the one `realim convert` gives the recording.
 """
 
 import dataclasses
@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING, Any, Final
 
 import click
 
-from realim.cli.options import existing_path, new_path
+from realim.cli.options import existing_path, map_fallback_option, new_path
 
 if TYPE_CHECKING:
     from realim.converters.database import DatabaseProducts
-    from realim.converters.environment import CloudParams, OccupancyMapSource
+    from realim.converters.environment import CloudParams, MapFallback, OccupancyMapSource
 
 __all__ = ["CLOUD_FILE", "COMMANDS", "MAP_FILE", "REPORT_FILE", "MapReport", "PoseSource", "write_environment"]
 
@@ -108,7 +108,13 @@ def _report(database: Path, products: "DatabaseProducts") -> MapReport:
 
 
 def write_environment(
-    database: Path, out: Path, params: "CloudParams", rig_parameters: dict[str, str], *, min_confidence: int = 0
+    database: Path,
+    out: Path,
+    params: "CloudParams",
+    rig_parameters: dict[str, str],
+    *,
+    map_fallback: "MapFallback | None" = None,
+    min_confidence: int = 0,
 ) -> MapReport:
     """Build the environment of an rtabmap database into a new folder `out` (cloud.ply, map.yaml + map.pgm,
     report.json), written aside and renamed into place.
@@ -118,22 +124,26 @@ def write_environment(
         out: the folder to create.
         params: cloud settings.
         rig_parameters: rtabmap parameters to assume where the database has no `Info` row (`Grid/*` limits).
+        map_fallback: without opt_map, where the map comes from (None: `MapFallback.AUTO`, as the converter).
         min_confidence: depth pixels of lower Data.depth_confidence (0-100) are left out (0: all).
 
     Raises:
-        ConvertError: not a readable rtabmap database, one lacking a table or column it needs, or no usable depth.
+        ConvertError: not a readable rtabmap database, one lacking a table or column it needs, no usable depth,
+            or, without opt_map, no local grid where they are forced.
         OutputExistsError: `out` exists.
     """
     import threading
 
     from realim.converters.database import from_database
+    from realim.converters.environment import MapFallback
     from realim.format.maps import write_map
     from realim.format.sequence import write_cloud
     from realim.io import atomic_dir, refuse_existing, write_json
 
     refuse_existing(out)
+    fallback = MapFallback.AUTO if map_fallback is None else map_fallback
     products = from_database(
-        database, params, rig_parameters, 0, threading.Event(), local_grids=True, min_confidence=min_confidence
+        database, params, rig_parameters, 0, threading.Event(), map_fallback=fallback, min_confidence=min_confidence
     )
     report = _report(database, products)
     with atomic_dir(out) as tmp:
@@ -161,6 +171,7 @@ def write_environment(
     type=click.IntRange(0, 100),
     help="Leave out depth pixels below this Data.depth_confidence (0-100; rtabmap 0.22+ databases).",
 )
+@map_fallback_option
 def map_command(
     database: Path,
     out: Path,
@@ -169,18 +180,20 @@ def map_command(
     max_depth_m: float | None,
     voxel_m: float | None,
     min_confidence: int,
+    map_fallback: str,
 ) -> None:
     """Write the environment of an rtabmap database to OUT: cloud, occupancy map, report.
 
     The cloud is back-projected from the keyframes' depth at rtabmap's optimised poses (odometry poses after an
     unclean shutdown); the map is rtabmap's opt_map, else assembled from the keyframes' local grids, else
-    rasterised from the cloud. report.json says which. No bags needed; the database is opened read-only.
+    rasterised from the cloud (--map-fallback forces either). report.json says which. No bags needed; the
+    database is opened read-only.
 
     \b
     Example:
         realim map recording/ha_f1_seq1.db -o ha_f1_env
     """
-    from realim.converters.environment import CloudParams
+    from realim.converters.environment import CloudParams, MapFallback
     from realim.raw.rig import load_rig
 
     default = CloudParams()
@@ -190,7 +203,14 @@ def map_command(
         max_depth_m=default.max_depth_m if max_depth_m is None else max_depth_m,
         voxel_m=default.voxel_m if voxel_m is None else voxel_m,
     )
-    report = write_environment(database, out, params, load_rig(rig).rtabmap_parameters, min_confidence=min_confidence)
+    report = write_environment(
+        database,
+        out,
+        params,
+        load_rig(rig).rtabmap_parameters,
+        map_fallback=MapFallback(map_fallback),
+        min_confidence=min_confidence,
+    )
     click.echo(
         f"wrote {out}: {report.cloud_points} points from {report.keyframes} keyframes ({report.poses} poses), "
         f"map from {report.map_from}"

@@ -15,3 +15,13 @@ keyframes_option = click.option(
     show_default=True,
     help="Keyframe images kept per camera for the viewer, at least 2 s apart (0: none).",
 )
+
+# the converters' MapFallback values, spelled out for the same reason
+map_fallback_option = click.option(
+    "--map-fallback",
+    type=click.Choice(["auto", "local_grids", "cloud"]),
+    default="auto",
+    show_default=True,
+    help="Without rtabmap's Admin.opt_map, the occupancy map from the keyframes' local grids (auto: where any "
+    "keyframe has one, else rasterised from the cloud) or forced from either.",
+)

@@ -100,7 +100,7 @@ def test_faults_are_found_and_reported(tmp_path_factory: pytest.TempPathFactory)
     assert report["clock"]["rear_offset_ms"] == pytest.approx(-40.0, abs=3.0)  # rear runs 40 ms ahead
     assert report["rtabmap"]["depth_format"] == "rvl" and not report["rtabmap"]["optimised_poses"]
     text = " ".join(report["warnings"])
-    assert "no optimised poses" in text and "rasterised from the cloud" in text and "tolerant scan read" in text
+    assert "no optimised poses" in text and "from the keyframes' local grids" in text and "tolerant scan read" in text
     seq = read_complete_sequence(out)
     assert (seq.robot.source == PoseSource.ODOMETRY).all()
 
@@ -134,7 +134,7 @@ def test_the_faulty_recording_against_its_truth(tmp_path_factory: pytest.TempPat
     path_m = np.linalg.norm(np.diff(truth.robot.T_map_base[:, :2, 3], axis=0), axis=1).sum()
     assert a.robot_position_max_mm <= 20.0 + 0.02 * path_m * 1e3 and a.robot_heading_max_deg <= 2.0
     assert a.mpjpe_mm <= 60.0 + a.robot_position_max_mm
-    assert a.map_occupied_agreement >= 0.8  # rasterised from a cloud posed by the drifting odometry
+    assert a.map_occupied_agreement >= 0.8  # local grids placed at the drifting odometry's poses
 
 
 def test_the_clock_offset_and_drift_are_those_simulated(tmp_path_factory: pytest.TempPathFactory) -> None:

@@ -67,7 +67,7 @@ def test_the_schema_describes_every_field_of_every_record() -> None:
             assert prop.get("description"), name  # every key says what it is and in which unit
 
 
-@pytest.mark.parametrize(("name", "map_from"), [("formats", "opt_map"), ("faulty", "cloud")])
+@pytest.mark.parametrize(("name", "map_from"), [("formats", "opt_map"), ("faulty", "local_grids")])
 def test_converted_reports_are_complete_and_valid(
     tmp_path_factory: pytest.TempPathFactory, name: str, map_from: str
 ) -> None:
