@@ -5,6 +5,11 @@ present root at the origin) or, with an extent, a crop of the sequence's global 
 history in green, the true future in blue, each prediction file's forecast in its red shade; the robot at the
 last history frame, with the field of view of its person-facing (rear) camera. An optional 3D panel beside each
 map shows the skeletons at chosen horizons. Several windows make a grid, one row of panels per window.
+
+Format v1.1 sequences may lack the cloud or the robot (imported path-only data: `realim import tracks`, ETH/UCY).
+Without a cloud, a protocol whose local maps come from the cloud gets its local map drawn from the sequence's
+occupancy map instead (as a `grid` protocol builds it; the panel title says so); without a robot, no robot or
+camera is drawn.
 """
 
 from collections import Counter
@@ -43,6 +48,7 @@ from realim.figures.style import (
 from realim.format.camera import MountedCamera
 from realim.format.dataset import DatasetReader
 from realim.format.maps import OccupancyGrid
+from realim.format.sequence import SequenceReader
 from realim.format.skeleton import DRAW_BONES, ROOT
 from realim.geometry import interpolate_poses, invert, transform_points
 from realim.palette import occupancy_shades
@@ -87,6 +93,8 @@ class WindowView:
         truth_map: (F, 18, 3) true future in `map`, metres.
         forecasts: each prediction file's forecast, in the order the files were given.
         local_map: (size, size) the protocol's local map (row = actor y, column = actor x).
+        local_map_from: what `local_map` was built from: the protocol's source, or the grid for a sequence
+            without a cloud.
         grid: the sequence's global occupancy map.
         T_map_base: (4, 4) the robot's base at the last history frame, or None when its track does not cover it.
         camera: the robot's rear (person-facing) camera, or None when the sequence records none.
@@ -99,6 +107,7 @@ class WindowView:
     truth_map: NDArrayF32
     forecasts: tuple[Forecast, ...]
     local_map: NDArrayF32
+    local_map_from: MapSource
     grid: OccupancyGrid
     T_map_base: NDArrayF64 | None
     camera: MountedCamera | None
@@ -193,19 +202,31 @@ def _pick(
     return np.array(chosen, dtype=np.int64), titles
 
 
-def _local_maps(dataset: DatasetReader, truth: Truth, windows: NDArrayInt, T_map_actor: NDArrayF64) -> NDArrayF32:
-    """(N, size, size) the protocol's local map of each chosen window, built as the model inputs build it."""
+def _local_maps(
+    dataset: DatasetReader, truth: Truth, windows: NDArrayInt, T_map_actor: NDArrayF64
+) -> tuple[NDArrayF32, list[MapSource]]:
+    """The local map of each chosen window, built as the model inputs build it, and what it was built from.
+
+    A sequence without a cloud (format v1.1 `absent`) has its local maps built from its occupancy map, as a
+    protocol with `local_map.source` grid builds them, whatever the protocol's source.
+
+    Returns:
+        (N, size, size) float32 maps (row = actor y, column = actor x) and each window's source.
+    """
     spec = truth.index.protocol.local_map
     out = np.empty((windows.size, spec.size, spec.size), dtype=np.float32)
+    sources = [spec.source] * windows.size
     seq = truth.seq_of_window[windows]
     for s in np.unique(seq):
         sel = np.flatnonzero(seq == s)
         reader = dataset.sequence(truth.index.sequence_ids[s])
-        if spec.source is MapSource.CLOUD:
+        if spec.source is MapSource.CLOUD and reader.has_cloud:
             out[sel] = local_maps_from_cloud(obstacle_points(reader.cloud, spec), spec, T_map_actor[sel])
         else:
             out[sel] = local_maps_from_grid(reader.grid, spec, T_map_actor[sel])
-    return out
+            for i in sel:
+                sources[i] = MapSource.GRID
+    return out, sources
 
 
 def load_windows(
@@ -233,7 +254,7 @@ def load_windows(
     windows, titles = _pick(truth, preds, protocol, window_ids, worst, by, where)
     history, future = truth.history[windows], truth.future[windows]
     T_map_actor = actor_frames(history, protocol)
-    local = _local_maps(dataset, truth, windows, T_map_actor)
+    local, local_from = _local_maps(dataset, truth, windows, T_map_actor)
     labels = _labels(preds, predictions)
     seq, start = truth.index.locate(windows)
     ids = truth.index.window_ids()
@@ -241,17 +262,18 @@ def load_windows(
     for n, w in enumerate(windows):
         reader = dataset.sequence(truth.index.sequence_ids[seq[n]])
         t_present = float(truth.index.tracks[seq[n]].t[start[n] + protocol.history - 1])
-        robot = reader.robot
-        covered = robot.t.size > 1 and robot.t[0] <= t_present <= robot.t[-1]
-        T_map_base = interpolate_poses(np.array([t_present]), robot.t, robot.T_map_base)[0] if covered else None
+        T_map_base = _robot_at(reader, t_present)
+        from_grid = local_from[n] is not protocol.local_map.source
+        note = "\nlocal map from the occupancy map (no cloud)" if from_grid else ""
         views.append(WindowView(
             window_id=str(ids[w]),
-            title=titles[n],
+            title=titles[n] + note,
             T_map_actor=T_map_actor[n],
             history_map=history[n],
             truth_map=future[n],
             forecasts=tuple(Forecast(lab, p.joints[w]) for lab, p in zip(labels, preds, strict=True)),
             local_map=local[n],
+            local_map_from=local_from[n],
             grid=reader.grid,
             T_map_base=T_map_base,
             camera=reader.meta.cameras.get("rear"),
@@ -259,11 +281,21 @@ def load_windows(
     return tuple(views)
 
 
-def _local_map_shades(local: NDArrayFloat, spec: LocalMapSpec) -> NDArrayU8:
+def _robot_at(reader: SequenceReader, t_s: float) -> NDArrayF64 | None:
+    """(4, 4) `T_map_base` of the robot at `t_s`, or None without a robot track or outside it."""
+    if not reader.has_robot:
+        return None
+    robot = reader.robot
+    if not (robot.t.size > 1 and robot.t[0] <= t_s <= robot.t[-1]):
+        return None
+    return interpolate_poses(np.array([t_s]), robot.t, robot.T_map_base)[0]
+
+
+def _local_map_shades(local: NDArrayFloat, spec: LocalMapSpec, source: MapSource) -> NDArrayU8:
     """Grey levels of a local map in the viewer's shading: more occupied voxels in a cell, darker."""
     lo, hi = spec.z_band_m
     levels = 1.0
-    if spec.source is MapSource.CLOUD and spec.values is MapValues.COUNTS:
+    if source is MapSource.CLOUD and spec.values is MapValues.COUNTS:
         levels = max(1.0, float(np.ceil((hi - lo) / spec.voxel_m - 1e-9)))
     percent = np.where(local < 0, -1.0, np.clip(local / levels, 0.0, 1.0) * 100.0)
     return occupancy_shades(np.round(percent).astype(np.int8))
@@ -273,8 +305,8 @@ def _draw_map(ax: Axes, view: WindowView, spec: LocalMapSpec, extent_m: float | 
     """The panel's map; returns T_draw_map, the (4, 4) transform from `map` into the panel's frame."""
     if extent_m is None:
         e = spec.extent_m
-        ax.imshow(_local_map_shades(view.local_map, spec), cmap="gray", vmin=0, vmax=255, origin="lower",
-                  extent=(-e, e, -e, e), zorder=0)  # fmt: skip
+        shades = _local_map_shades(view.local_map, spec, view.local_map_from)
+        ax.imshow(shades, cmap="gray", vmin=0, vmax=255, origin="lower", extent=(-e, e, -e, e), zorder=0)
         ax.set_xlim(-e, e)
         ax.set_ylim(-e, e)
         ax.set_xlabel("actor x (m)")
