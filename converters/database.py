@@ -80,7 +80,7 @@ def _local_grid_map(db: RtabmapDatabase, keyframes: KeyframePoses) -> OccupancyG
     grids = list(db.local_grids(keyframes.ids))
     if not grids:
         return None
-    cells = [local_grid_in_map(pose[g.id], g.ground_base, g.obstacle_base) for g in grids]
+    cells = [local_grid_in_map(pose[g.id], g.ground_base, g.obstacle_base, g.empty_base) for g in grids]
     return map_from_local_grids(cells, grids[0].cell_m)
 
 

@@ -104,6 +104,19 @@ def test_without_opt_map_the_local_grids_make_the_map_and_agree_better_with_the_
     assert auto.grid.free.sum() >= 10 * cloud.grid.free.sum()
 
 
+def test_ray_traced_empty_cells_are_free_as_floor_cells_are(clean_db: Path, tmp_path: Path) -> None:
+    db_path = stripped(clean_db, tmp_path / "empty_cells.db")
+    with sqlite3.connect(db_path) as con:  # every floor cell stored as an empty (ray-traced free) cell instead
+        con.execute("UPDATE Data SET empty_cells = ground_cells, ground_cells = NULL")
+    con.close()
+    with RtabmapDatabase(clean_db) as db:
+        opt_map = db.optimized_map()
+    assert opt_map is not None
+    got = products(db_path, MapFallback.AUTO)
+    assert got.map_from is OccupancyMapSource.LOCAL_GRIDS
+    assert np.array_equal(got.grid.data, opt_map.data) and got.grid.free.sum() > 1000
+
+
 def test_without_local_grids_the_cloud_makes_the_map_unless_grids_are_forced(clean_db: Path, tmp_path: Path) -> None:
     db_path = stripped(clean_db, tmp_path / "no_grids.db", grids=False)
     auto = products(db_path, MapFallback.AUTO)

@@ -1,7 +1,8 @@
 """rtabmap's occupancy grids: its `Grid/*` settings, local grids of keyframes, and a map from floor/obstacle cells.
 
-What rtabmap computes from depth and stores per node (Data.ground_cells / obstacle_cells), so the simulator that
-writes databases and the converter that reads them share one definition.
+What rtabmap computes from depth and stores per node (Data.ground_cells / obstacle_cells, and empty_cells where
+`Grid/RayTracing` adds the free cells between the sensor and what it saw), so the simulator that writes databases
+and the converter that reads them share one definition.
 """
 
 from collections.abc import Sequence
@@ -171,17 +172,33 @@ def local_grid(points_base: NDArrayFloat, p: GridParams) -> tuple[NDArrayF32, ND
 
 
 def local_grid_in_map(
-    T_map_base: NDArrayF64, ground_base: NDArrayFloat, obstacle_base: NDArrayFloat
+    T_map_base: NDArrayF64,
+    ground_base: NDArrayFloat,
+    obstacle_base: NDArrayFloat,
+    empty_base: NDArrayFloat | None = None,
 ) -> tuple[NDArrayF64, NDArrayF64]:
-    """A keyframe's local grid placed in `map` at its pose: (G, 2) floor and (O, 2) obstacle cell xy, metres."""
-    return transform_points(T_map_base, ground_base)[:, :2], transform_points(T_map_base, obstacle_base)[:, :2]
+    """A keyframe's local grid placed in `map` at its pose: (F, 2) free and (O, 2) obstacle cell xy, metres.
+
+    Free cells are the floor cells and, where the node has them, its ray-traced empty cells: rtabmap's map
+    counts both as free (a miss).
+
+    Args:
+        T_map_base: (4, 4) the keyframe's pose.
+        ground_base: (G, 3) floor cells in its base frame, metres.
+        obstacle_base: (O, 3) obstacle cells, metres.
+        empty_base: (E, 3) empty cells, metres, or None.
+    """
+    free_base = np.asarray(ground_base).reshape(-1, 3)
+    if empty_base is not None:
+        free_base = np.concatenate([free_base, np.asarray(empty_base).reshape(-1, 3)])
+    return transform_points(T_map_base, free_base)[:, :2], transform_points(T_map_base, obstacle_base)[:, :2]
 
 
 def map_from_local_grids(cells_map: Sequence[tuple[NDArrayFloat, NDArrayFloat]], cell_m: float) -> OccupancyGrid:
     """rtabmap's assembled 2D map: every keyframe's local grid in `map` (`local_grid_in_map`), voted per cell.
 
     Args:
-        cells_map: per keyframe, (G, 2) floor and (O, 2) obstacle cell xy in `map`, metres.
+        cells_map: per keyframe, (F, 2) free (floor and empty) and (O, 2) obstacle cell xy in `map`, metres.
         cell_m: cell size, metres.
 
     Raises:

@@ -8,7 +8,7 @@ so 0.17 to 0.23 and newer databases with the same core columns all read.
 
 import sqlite3
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -81,12 +81,15 @@ class LocalGrid:
         ground_base: (G, 3) floor cell points, metres (x, y, z; extra channels dropped).
         obstacle_base: (O, 3) obstacle cell points, metres.
         cell_m: its cell size (Data.cell_size).
+        empty_base: (E, 3) free cells between the sensor and what it saw (Data.empty_cells, written with
+            `Grid/RayTracing`), metres; (0, 3) where there are none.
     """
 
     id: int
     ground_base: NDArrayF32
     obstacle_base: NDArrayF32
     cell_m: float
+    empty_base: NDArrayF32 = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 @dataclass(frozen=True)
@@ -353,17 +356,18 @@ class RtabmapDatabase:
             yield frame
 
     def local_grids(self, ids: NDArrayInt) -> Iterator[LocalGrid]:
-        """The local grids of those of the given nodes that have one (Data.ground_cells / obstacle_cells)."""
+        """The local grids of those of the given nodes that have one (Data.ground_cells / obstacle_cells, and
+        empty_cells where written)."""
         if not (self.has("Data", "ground_cells") and self.has("Data", "obstacle_cells")):
             return
-        cols = self._select("Data", "ground_cells", "obstacle_cells", "cell_size")
+        cols = self._select("Data", "ground_cells", "obstacle_cells", "cell_size", "empty_cells")
         for node_id in np.asarray(ids).tolist():
             rows = self._query(f"SELECT {cols} FROM Data WHERE id = ?", (int(node_id),))
-            if not rows or (rows[0][0] is None and rows[0][1] is None) or not rows[0][2]:
+            if not rows or (rows[0][0] is None and rows[0][1] is None and rows[0][3] is None) or not rows[0][2]:
                 continue
-            ground, obstacles, cell_m = rows[0]
+            ground, obstacles, cell_m, empty = rows[0]
             try:
-                grid = LocalGrid(int(node_id), _cells(ground), _cells(obstacles), _number(cell_m))
+                grid = LocalGrid(int(node_id), _cells(ground), _cells(obstacles), _number(cell_m), _cells(empty))
             except CorruptBlobError as err:
                 self.warnings.append(f"rtabmap node {node_id}: local grid {err}; grid skipped")
                 continue
