@@ -8,7 +8,7 @@ map shows the skeletons at chosen horizons. Several windows make a grid, one row
 
 Format v1.1 sequences may lack the cloud or the robot (imported path-only data: `realim import tracks`, ETH/UCY).
 Without a cloud, a protocol whose local maps come from the cloud gets its local map drawn from the sequence's
-occupancy map instead (as a `grid` protocol builds it; the panel title says so); without a robot, no robot or
+occupancy map instead (as a `grid` protocol builds it; the panel's title says so); without a robot, no robot or
 camera is drawn.
 """
 
@@ -263,11 +263,9 @@ def load_windows(
         reader = dataset.sequence(truth.index.sequence_ids[seq[n]])
         t_present = float(truth.index.tracks[seq[n]].t[start[n] + protocol.history - 1])
         T_map_base = _robot_at(reader, t_present)
-        from_grid = local_from[n] is not protocol.local_map.source
-        note = "\nlocal map from the occupancy map (no cloud)" if from_grid else ""
         views.append(WindowView(
             window_id=str(ids[w]),
-            title=titles[n] + note,
+            title=titles[n],
             T_map_actor=T_map_actor[n],
             history_map=history[n],
             truth_map=future[n],
@@ -472,7 +470,11 @@ def window_figure(
             _draw_robot(ax, view, T_draw_map)
             _draw_paths(ax, view, T_draw_map)
             ax.set_aspect("equal")
-            ax.set_title(view.title, fontsize=6.5)
+            # a local map the protocol would build from a cloud, drawn from the occupancy map: say so
+            from_grid = extent_m is None and view.local_map_from is not protocol.local_map.source
+            ax.set_title(
+                view.title + ("\nlocal map from the occupancy map (no cloud)" if from_grid else ""), fontsize=6.5
+            )
             if pose_s:
                 ax3 = cast(Axes3D, fig.add_subplot(rows, cols * per_window, r * cols * per_window + c * per_window + 2,
                                                    projection="3d"))  # fmt: skip

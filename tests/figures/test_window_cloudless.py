@@ -59,6 +59,7 @@ def test_a_cloud_protocol_draws_the_local_map_from_the_occupancy_map(tracks: tup
     assert_color(pixel(fig, ax, image, (2.0, 0.0)), TRUTH_RGB)
     assert_color(pixel(fig, ax, image, (-2.0, 1.5)), (OCCUPIED_SHADE,) * 3)  # the 0.2 m local cell holding the wall
     assert_color(pixel(fig, ax, image, (-2.0, -1.5)), (FREE_SHADE,) * 3)
+    assert window_figure((view,), v1, extent_m=4.0).axes[0].get_title() == f"{SEQ}.50"  # a crop is the map itself
 
 
 def test_a_crop_of_the_map_shows_the_paths_where_the_truth_is(tracks: tuple[Path, str], tmp_path: Path) -> None:
