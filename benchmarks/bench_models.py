@@ -2,7 +2,8 @@
 
 Run:
     .venv/bin/python -m benchmarks.bench_models latency [--out runs/results/latency.json]
-    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/ [--set val] [--out FILE.json]
+    .venv/bin/python -m benchmarks.bench_models table --dataset sim-im --checkpoints runs/seed0 [runs/seed1 ...]
+        [--split default|FILE.json] [--set val] [--out FILE.json]
     .venv/bin/python -m benchmarks.bench_models show FILE.json
 
 `latency` times one forecast (batch 1: PathNet + PoseNet, heatmaps and soft-argmax included, in inference
@@ -13,8 +14,9 @@ as wall time and as the process's CPU time (which the other jobs of a shared mac
 `table` predicts and scores, on the split's test set (`--set val`: its val set, for choosing between models
 without the test set), the baselines and every checkpoint found in the folder under the names docs/models.md
 trains them to (rows whose checkpoint is missing are skipped), for all windows, the windows whose future turns,
-and (Sim-IM) the turns within 2 m of a junction; `--out` stores them and `show` prints a stored file again
-(docs/models.md's tables are that output).
+and (Sim-IM) the turns within 2 m of a junction; with one folder per training seed a model's row is the mean
+and sample standard deviation over the seeds; `--out` stores the figures of every run and `show` prints a
+stored file again (docs/models.md's tables are that output).
 """
 
 import argparse
@@ -52,7 +54,7 @@ ROWS: tuple[tuple[str, str, MapVariant | None], ...] = (
     ("Kalman", "kalman", None),
     ("PathNet+TR", "pathnet-tr-compact.pt", None),
     ("PathNet+GRU", "pathnet-gru-compact.pt", None),
-    ("PathNet+GRU, pose network of the last of 20 epochs (shipped before)", "pathnet-gru-compact-last.pt", None),
+    ("PathNet+GRU, no refinement head or mirror images (shipped before)", "pathnet-gru-compact-last.pt", None),
     ("PathNet+GRU, one-hot labels (shipped before issue 12)", "pathnet-gru-compact-onehot.pt", None),
     ("PathNet (partial), trained so", "pathnet-gru-compact-partial-map.pt", None),
     ("PathNet (unknown), trained so", "pathnet-gru-compact-unknown-map.pt", None),
@@ -169,19 +171,21 @@ def _predict(source: str, variant: MapVariant | None, folder: Path, ds: DatasetR
     return predict_checkpoint(path, ds, split, set_name, protocol, map_variant=variant) if path.is_file() else None
 
 
-def _row(label: str, result: ScoreRecord, labels: tuple[str, ...]) -> str:
-    def cell(v: float | None) -> str:
-        return "n/a" if v is None else f"{v:.1f}"
+def _numbers(result: ScoreRecord, labels: tuple[str, ...]) -> dict[str, Any]:
+    """The figures of one scored run that the tables show: path and pose error per horizon, collision rate."""
+    pose = result["pose_mm"]
+    return {
+        "path_mm": {k: result["path_mm"][k] for k in labels},
+        "pose_mm": None if pose is None else {k: pose[k] for k in labels},
+        "collision_rate": result["collision_rate"]["prediction"],
+    }
 
-    pose = result["pose_mm"] or dict.fromkeys(labels)
-    cells = [cell(result["path_mm"][k]) for k in labels] + [cell(pose[k]) for k in labels]
-    return f"| {label} | " + " | ".join(cells) + f" | {result['collision_rate']['prediction']:.1%} |"
 
-
-def table(dataset: Path, folder: Path, split: str, set_name: str, protocol_name: str, out: Path | None) -> None:
+def table(dataset: Path, folders: list[Path], split: str, set_name: str, protocol_name: str, out: Path | None) -> None:
     """Print (and store as JSON, `show` prints it again) the results tables of one of the split's sets (`test`,
     or `val` to select models without touching the test set): all its windows, turning windows, turns at
-    junctions."""
+    junctions. With several folders (one per training seed, the same file names in each) a trained model's
+    row holds one run per folder; the baselines have no seed and run once."""
     protocol = load_protocol(protocol_name)
     ds = open_dataset(dataset)
     truth = load_truth(ds, split, set_name, protocol)
@@ -193,28 +197,36 @@ def table(dataset: Path, folder: Path, split: str, set_name: str, protocol_name:
     for name in [k for k, mask in subsets.items() if not mask.any()]:
         print(f"(no {name} windows in the {set_name} set)")
         del subsets[name]
-    rows: dict[str, list[str]] = {name: [] for name in subsets}
+    rows: dict[str, list[dict[str, Any]]] = {name: [] for name in subsets}
     labels = protocol.labels
     for label, source, variant in ROWS:
-        pred = _predict(source, variant, folder, ds, split, set_name, protocol)
-        if pred is None:
-            print(f"(skipped {label}: no {folder / source})")
-            continue
-        for name, mask in subsets.items():
-            result = score_prediction(*subset(pred, truth, mask), protocol, bootstrap_rounds=1)
-            rows[name].append(_row(label, result, labels))
-    head = "| method | " + " | ".join([f"path {k}" for k in labels] + [f"pose {k}" for k in labels])
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name in subsets}
+        for folder in folders if source.endswith(".pt") else folders[:1]:
+            pred = _predict(source, variant, folder, ds, split, set_name, protocol)
+            if pred is None:
+                print(f"(skipped {label} in {folder}: no {folder / source})")
+                continue
+            for name, mask in subsets.items():
+                runs[name].append(
+                    _numbers(score_prediction(*subset(pred, truth, mask), protocol, bootstrap_rounds=1), labels)
+                )
+        for name, found in runs.items():
+            if found:
+                rows[name].append({"method": label, "runs": found})
     record = {
+        "split": split,
+        "set": set_name,
+        "protocol": protocol.name,
+        "checkpoints": [str(f) for f in folders],
+        "labels": list(labels),
         "tables": [
             {
-                "title": f"{split} split, {set_name} set ({', '.join(truth.index.sequence_ids)}), {name}: "
+                "title": f"{Path(split).stem} split, {set_name} set ({', '.join(truth.index.sequence_ids)}), {name}: "
                 f"{int(subsets[name].sum())} windows, protocol {protocol.name}, mm",
-                "header": head + " | collisions |",
-                "columns": 2 * len(labels) + 2,
-                "rows": lines,
+                "rows": found,
             }
-            for name, lines in rows.items()
-        ]
+            for name, found in rows.items()
+        ],
     }
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -223,13 +235,30 @@ def table(dataset: Path, folder: Path, split: str, set_name: str, protocol_name:
     show(record)
 
 
+def _cell(values: list[float | None], scale: float = 1.0, digits: int = 1) -> str:
+    """One figure, or the mean and sample standard deviation of several runs' (seeds'), as "mean ± sd"."""
+    known = [v * scale for v in values if v is not None]
+    if not known:
+        return "n/a"
+    if len(known) == 1:
+        return f"{known[0]:.{digits}f}"
+    return f"{statistics.fmean(known):.{digits}f} ± {statistics.stdev(known):.{digits}f}"
+
+
 def show(record: dict[str, Any]) -> None:
-    """Print stored results tables (what `table --out` wrote)."""
+    """Print stored results tables (what `table --out` wrote); several runs of a row show as mean ± sd."""
+    labels = record["labels"]
+    head = "| method | runs | " + " | ".join([f"path {k}" for k in labels] + [f"pose {k}" for k in labels])
     for t in record["tables"]:
         print(f"\n{t['title']}\n")
-        print(t["header"])
-        print("|---" * t["columns"] + "|")
-        print("\n".join(t["rows"]))
+        print(head + " | collisions, % |")
+        print("|---" * (2 * len(labels) + 3) + "|")
+        for row in t["rows"]:
+            runs = row["runs"]
+            path = [_cell([r["path_mm"][k] for r in runs]) for k in labels]
+            pose = [_cell([r["pose_mm"][k] if r["pose_mm"] else None for r in runs]) for k in labels]
+            collisions = _cell([r["collision_rate"] for r in runs], scale=100.0)
+            print(f"| {row['method']} | {len(runs)} | " + " | ".join(path + pose) + f" | {collisions} |")
 
 
 def main() -> None:
@@ -240,7 +269,13 @@ def main() -> None:
     lat.add_argument("--out", type=Path, help="store the figures (JSON)")
     t = sub.add_parser("table")
     t.add_argument("--dataset", type=Path, required=True)
-    t.add_argument("--checkpoints", type=Path, required=True, help="folder of the trained checkpoints")
+    t.add_argument(
+        "--checkpoints",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="folder of the trained checkpoints; several: one per training seed, same file names",
+    )
     t.add_argument("--split", default="default")
     t.add_argument("--set", dest="set_name", default="test", choices=("test", "val"))
     t.add_argument("--protocol", default="realim-v1")

@@ -4,7 +4,7 @@ Run:
     .venv/bin/python -m benchmarks.bench_models_diagnostics --dataset sim-im \
         --checkpoint realim/models/weights/pathnet-gru-compact.pt --out runs/results/diagnostics.json
 
-Four checks, each a table (path errors in mm at the protocol's horizons and their mean to 3 s):
+Five checks, each a table (path errors in mm at the protocol's horizons and their mean to 3 s):
   (a) targets: the soft-argmax of the L_map labels of the TRUE future (one-hot, the authors'; Gaussians of 1,
       2, 3 cells), with cell centres and with the authors' cell corners, and the share of true positions
       beyond the map's last cell centre (the soft-argmax cannot reach them);
@@ -14,7 +14,10 @@ Four checks, each a table (path errors in mm at the protocol's horizons and thei
   (c) the history encoding: the soft-argmax of the history heatmaps PathNet reads, against the history;
   (d) a trained checkpoint's heatmaps: its soft-argmax path, the argmax of the same heatmaps, their peak
       value, the softmax weight the soft-argmax puts farther than 1 m from the argmax cell (it pulls the
-      estimate towards the map's middle, the last observed position), and the along-heading bias.
+      estimate towards the map's middle, the last observed position), and the along-heading bias; with the
+      refinement head, the refined path beside the soft-argmax alone;
+  (e) path-only histories (tracking data): the root path of the whole model with every joint but the root
+      missing from the history, against the full history and against PathNet's path alone.
 The results are stored as JSON (--out) and printed as markdown tables.
 """
 
@@ -125,6 +128,7 @@ def checkpoint_heatmaps(ds: WindowDataset, checkpoint: Path, protocol: Protocol)
     history = torch.from_numpy(to_actor(ds.history_map, ds.T_map_actor))
     true_xy = torch.from_numpy(to_actor(ds.future_map, ds.T_map_actor)[:, :, ROOT, :2])
     maps, path = model.pathnet(torch.from_numpy(ds.local_map), history[:, :, ROOT, :2])
+    soft = soft_argmax(maps, geometry, beta)
     n = geometry.size
     flat = maps.flatten(2)
     peak_idx = flat.argmax(-1)
@@ -133,14 +137,34 @@ def checkpoint_heatmaps(ds: WindowDataset, checkpoint: Path, protocol: Protocol)
     weights = torch.softmax(beta * flat, dim=-1)
     cell_xy = torch.stack(torch.meshgrid(centres, centres, indexing="xy"), dim=-1).reshape(-1, 2)  # [row, col]
     far = ((cell_xy[None, None] - argmax_xy[:, :, None]).norm(dim=-1) > FAR_M).float()
+    refined = {} if model.pathnet.fc_refine is None else {"refined path error (soft-argmax + head), mm": path}
     return {
-        "soft-argmax path error, mm": _errors_mm(path, true_xy, protocol),
+        "soft-argmax path error, mm": _errors_mm(soft, true_xy, protocol),
+        **{name: _errors_mm(xy, true_xy, protocol) for name, xy in refined.items()},
         "argmax path error, mm": _errors_mm(argmax_xy, true_xy, protocol),
         "heatmap peak value": _per_horizon(flat.max(-1).values, protocol, 3),
         f"soft-argmax weight farther than {FAR_M:g} m from the argmax": _per_horizon(
             (weights * far).sum(-1), protocol, 3
         ),
         "along-heading bias (predicted - true x), mm": _per_horizon((path - true_xy)[..., 0] * 1000.0, protocol),
+    }
+
+
+@torch.no_grad()
+def path_only(ds: WindowDataset, checkpoint: Path, protocol: Protocol) -> dict[str, list[float]]:
+    """(e) The whole model's root path with the full history and with a path-only one (every joint but the root
+    missing, as tracking data gives): PoseNet's root offset is added to PathNet's path (the authors' placing)."""
+    model = build_model(load_checkpoint(checkpoint))
+    history = torch.from_numpy(to_actor(ds.history_map, ds.T_map_actor))
+    true_xy = torch.from_numpy(to_actor(ds.future_map, ds.T_map_actor)[:, :, ROOT, :2])
+    local_map = torch.from_numpy(ds.local_map)
+    roots_only = torch.full_like(history, float("nan"))
+    roots_only[:, :, ROOT] = history[:, :, ROOT]
+    full, only = model(history, local_map), model(roots_only, local_map)
+    return {
+        "path alone (PathNet's, or TR's), mm": _errors_mm(full.path_xy, true_xy, protocol),
+        "root of the poses, full history, mm": _errors_mm(full.joints[:, :, ROOT, :2], true_xy, protocol),
+        "root of the poses, path-only history, mm": _errors_mm(only.joints[:, :, ROOT, :2], true_xy, protocol),
     }
 
 
@@ -172,6 +196,8 @@ def print_tables(result: dict[str, Any]) -> None:
     )
     if result.get("checkpoint_heatmaps"):
         print(_table(f"(d) heatmaps of {result['checkpoint']}", columns, result["checkpoint_heatmaps"]))
+    if result.get("path_only"):
+        print(_table(f"(e) path-only histories, {result['checkpoint']}", columns, result["path_only"]))
 
 
 def run(dataset: Path, split: str, protocol_name: str, checkpoint: Path | None) -> dict[str, Any]:
@@ -194,6 +220,7 @@ def run(dataset: Path, split: str, protocol_name: str, checkpoint: Path | None) 
     if checkpoint is not None:
         result["checkpoint"] = str(checkpoint)
         result["checkpoint_heatmaps"] = checkpoint_heatmaps(ds, checkpoint, protocol)
+        result["path_only"] = path_only(ds, checkpoint, protocol)
     return result
 
 

@@ -167,6 +167,9 @@ class LossWeights:
         bce_scale: the BCE's `weight` (a scale, as torch's BCELoss applies it; authors: 40).
         collision: L_col, mean of |local map| x predicted heatmaps; 0 is the "without L_col" ablation.
         pose: L_pose, the MSE of every joint in the actor frame.
+        distance: L_traj and L_final as the mean Euclidean distance of the path's positions (metres), the
+            paper's ||.||_2, instead of the code's MSE (metres^2), which weights each frame by its error squared
+            and so the far frames most.
     """
 
     traj: float = 1.0
@@ -175,6 +178,7 @@ class LossWeights:
     bce_scale: float = 40.0
     collision: float = 1.0
     pose: float = 1.0
+    distance: bool = False
 
     def __post_init__(self) -> None:
         _check(self, "loss", non_negative=tuple(f.name for f in fields(self)))

@@ -1,7 +1,8 @@
 """The training losses as the authors' train.py computes them (the paper writes L2 norms where the code has MSE).
 
-- L_traj: MSE of the soft-argmax path against the true path (x, y).
-- L_final: MSE of the last path position.
+- L_traj: MSE of the soft-argmax path against the true path (x, y); `loss.distance`: the mean Euclidean
+  distance instead, the paper's ||.||_2.
+- L_final: MSE of the last path position (`loss.distance`: its distance).
 - L_map: `bce_scale` x mean BCE of the predicted heatmaps against one-hot labels (torch's BCELoss `weight`
   is a scale, not a positive-class weight).
 - L_col: mean of |local map| x predicted heatmaps, so mass on occupied (and unknown, -1) cells costs.
@@ -17,14 +18,22 @@ from realim.models.config import LossWeights
 __all__ = ["collision_loss", "final_position_loss", "heatmap_loss", "pose_loss", "trajectory_loss", "weighted_sum"]
 
 
-def trajectory_loss(path_xy: Tensor, true_xy: Tensor) -> Tensor:
-    """L_traj: MSE over every frame and coordinate of (B, F, 2) paths, metres^2."""
-    return F.mse_loss(path_xy, true_xy)
+def _path_error(path_xy: Tensor, true_xy: Tensor, distance: bool) -> Tensor:
+    if not distance:
+        return F.mse_loss(path_xy, true_xy)
+    # sqrt of a floor, not vector_norm: its gradient at an exact hit would be NaN
+    return ((path_xy - true_xy).square().sum(-1) + 1e-12).sqrt().mean()
 
 
-def final_position_loss(path_xy: Tensor, true_xy: Tensor) -> Tensor:
-    """L_final: MSE of the last frame of (B, F, 2) paths, metres^2."""
-    return F.mse_loss(path_xy[:, -1], true_xy[:, -1])
+def trajectory_loss(path_xy: Tensor, true_xy: Tensor, *, distance: bool = False) -> Tensor:
+    """L_traj: MSE over every frame and coordinate of (B, F, 2) paths, metres^2 (`distance`: the mean
+    Euclidean distance per frame, metres, as the paper writes it)."""
+    return _path_error(path_xy, true_xy, distance)
+
+
+def final_position_loss(path_xy: Tensor, true_xy: Tensor, *, distance: bool = False) -> Tensor:
+    """L_final: MSE of the last frame of (B, F, 2) paths, metres^2 (`distance`: its mean distance, metres)."""
+    return _path_error(path_xy[:, -1:], true_xy[:, -1:], distance)
 
 
 def heatmap_loss(path_maps: Tensor, label_maps: Tensor, bce_scale: float = 40.0) -> Tensor:

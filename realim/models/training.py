@@ -104,8 +104,8 @@ def loss_terms(
     else:
         maps, path = model.pathnet(batch.local_map, batch.history[:, :, ROOT, :2])
         joints = model.follow(batch.history, true_xy)
-        terms["traj"] = trajectory_loss(path, true_xy)
-        terms["final"] = final_position_loss(path, true_xy)
+        terms["traj"] = trajectory_loss(path, true_xy, distance=weights.distance)
+        terms["final"] = final_position_loss(path, true_xy, distance=weights.distance)
         if weights.map > 0:
             labels = label_heatmaps(true_xy, model.spec.geometry, model.pathnet.config.label_std_cells)
             terms["map"] = heatmap_loss(maps, labels, weights.bce_scale)

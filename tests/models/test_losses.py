@@ -28,6 +28,20 @@ def test_trajectory_and_final_losses_are_mses_of_the_path() -> None:
     assert float(final_position_loss(last, true)) == pytest.approx((0.36 + 0.64) / 2)
 
 
+def test_distance_losses_are_the_mean_euclidean_error_and_differentiable_at_a_hit() -> None:
+    true = torch.zeros(1, 4, 2)
+    pred = true.clone()
+    pred[0, 1] = torch.tensor([0.3, 0.4])  # 0.5 m off in one frame of four, 2 m in the last
+    pred[0, 3] = torch.tensor([2.0, 0.0])
+    assert float(trajectory_loss(pred, true, distance=True)) == pytest.approx((0.5 + 2.0) / 4)
+    assert float(final_position_loss(pred, true, distance=True)) == pytest.approx(2.0)
+    # the MSE weights the far frame 16 x the near one (its error squared), the distance 4 x
+    assert float(trajectory_loss(pred, true)) == pytest.approx((0.25 + 4.0) / 8)
+    hit = true.clone().requires_grad_(True)
+    trajectory_loss(hit, true, distance=True).backward()
+    assert hit.grad is not None and bool(torch.isfinite(hit.grad).all())
+
+
 def test_heatmap_loss_is_scaled_bce_and_prefers_the_true_cell() -> None:
     labels = torch.zeros(1, 2, 4, 4)
     labels[0, 0, 1, 2] = labels[0, 1, 3, 3] = 1.0

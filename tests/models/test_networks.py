@@ -135,7 +135,7 @@ def test_the_inference_copy_forecasts_the_same_and_leaves_the_model_trainable() 
 @torch.no_grad()
 def test_the_refinement_head_starts_at_the_soft_argmax_and_reaches_past_the_map() -> None:
     config = load_config("compact")
-    config = replace(config, pathnet=replace(config.pathnet, refine=True))
+    assert config.pathnet.refine  # `compact` has it; the count below compares with the same model without it
     model = Forecaster(ModelKind.PATHNET_GRU, config, V1).eval()
     history, local_map = torch.randn(2, 15, 18, 3) * 0.3, torch.zeros(2, 40, 40)
     out = model(history, local_map)
@@ -144,5 +144,6 @@ def test_the_refinement_head_starts_at_the_soft_argmax_and_reaches_past_the_map(
     assert model.pathnet is not None and model.pathnet.fc_refine is not None
     model.pathnet.fc_refine.bias.fill_(5.0)  # 5 m: the soft-argmax alone never leaves the map's +-3.9 m
     assert float(model(history, local_map).path_xy.min()) > 1.0
-    count = count_parameters(Forecaster(ModelKind.PATHNET_GRU, load_config("compact"), V1))
+    plain = replace(config, pathnet=replace(config.pathnet, refine=False))
+    count = count_parameters(Forecaster(ModelKind.PATHNET_GRU, plain, V1))
     assert count_parameters(model) == count + 128 * 30 + 30  # one linear layer: width 128 -> 15 frames x (x, y)

@@ -112,4 +112,4 @@ def test_shipped_reference_weights_are_the_compact_config_and_predict(sim_datase
     assert ckpt.protocol["sha256"] == load_protocol("realim-v1").sha256
     assert (ckpt.data["name"], ckpt.data["split"]) == ("sim-im", "default")
     pred = predict_checkpoint(path, open_dataset(sim_dataset), "default", "test", load_protocol("realim-v1"))
-    assert np.isfinite(pred.joints).all() and pred.metadata["parameters"] == 770_037
+    assert np.isfinite(pred.joints).all() and pred.metadata["parameters"] == 773_907

@@ -185,7 +185,7 @@ def test_mirror_augmentation_flips_map_and_joints_together_and_twice_is_identity
 
 def test_rotation_augmentation_turns_the_map_with_the_joints() -> None:
     batch = _blob_windows(32)
-    train = replace(load_config("compact").train, rotate_deg=90.0)
+    train = replace(load_config("compact").train, rotate_deg=90.0, mirror=False)  # rotations alone
     out = augment(batch, train, torch.Generator().manual_seed(1))
     first = out.history[:, 0, ROOT]
     angle = torch.atan2(first[:, 1], first[:, 0])  # where (1, 0) went
