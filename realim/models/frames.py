@@ -21,10 +21,12 @@ def root_relative(joints: Tensor) -> Tensor:
 
 
 def place_on_path(relative: Tensor, path_xy: Tensor, root_z: Tensor) -> Tensor:
-    """Full poses from root-relative ones: shifted to the path's (x, y) at the last observed root height.
+    """Full poses from root-relative ones: re-centred so the root stands on the path's (x, y), at the last
+    observed root height plus the pose's own root height.
 
-    As in the authors' `Path_GRU.pred_posenet`, the relative pose is not re-centred, so a root offset the
-    pose network predicts moves the root off the path.
+    The authors' `Path_GRU.pred_posenet` does not re-centre, so a root offset the pose network predicts moves
+    the root off the path; here the path network alone places the root (docs/models.md: that offset cost the
+    path 3 mm at 0.5 s with full histories and 6 mm with path-only ones, and nothing in the root-relative pose).
 
     Args:
         relative: (B, F, J, 3) root-relative poses, metres.
@@ -35,4 +37,5 @@ def place_on_path(relative: Tensor, path_xy: Tensor, root_z: Tensor) -> Tensor:
         (B, F, J, 3) poses, metres.
     """
     z = root_z[:, None, None].expand(*path_xy.shape[:2], 1)
-    return relative + torch.cat([path_xy, z], dim=-1)[:, :, None, :]
+    root_xy = torch.nn.functional.pad(relative[:, :, ROOT : ROOT + 1, :2], (0, 1))  # (B, F, 1, 3), z kept
+    return relative - root_xy + torch.cat([path_xy, z], dim=-1)[:, :, None, :]

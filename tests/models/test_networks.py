@@ -78,8 +78,11 @@ def test_pose_networks_place_relative_poses_on_the_path_they_follow() -> None:
         relative, followed = model.posenet(history, path)
         assert followed is path
         joints = model.follow(history, path)
-        offset = joints[:, :, ROOT, :2] - path  # the root moves off the path only by the net's own root offset
-        assert torch.allclose(offset, relative[:, :, ROOT, :2], atol=1e-6)
+        assert float(relative[:, :, ROOT, :2].abs().max()) > 1e-3  # the net does predict a root offset ...
+        assert torch.allclose(joints[:, :, ROOT, :2], path, atol=1e-6)  # ... and the root stays on the path
+        assert torch.allclose(
+            joints - joints[:, :, ROOT : ROOT + 1], relative - relative[:, :, ROOT : ROOT + 1], atol=1e-6
+        )
         assert torch.allclose(joints[:, :, ROOT, 2] - relative[:, :, ROOT, 2], history[:, -1:, ROOT, 2].expand(2, 15))
         with pytest.raises(ValueError, match="follows a path"):
             model.posenet(history, None)
