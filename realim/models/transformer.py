@@ -75,4 +75,5 @@ class PoseTransformer(nn.Module):
         relative = out[..., : 3 * self.joints].reshape(b, self.future, self.joints, 3)
         if self.embed_path is not None and path_xy is not None:
             return relative, path_xy
-        return relative, out[..., 3 * self.joints :]
+        # the root is supervised only as a whole (L_pose): its path is the path head plus the pose's root offset
+        return relative, out[..., 3 * self.joints :] + relative[:, :, ROOT, :2]
