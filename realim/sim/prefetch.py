@@ -3,13 +3,19 @@
 Frames are asked for in the order of first use; a frame is kept until its last use (a frame serves its colour,
 depth and keypoint or node events) and then dropped. Workers get a copy of the `FrameMaker`; since every frame's
 randomness is its own, a worker makes the same bytes as the main process would.
+
+Workers run OpenBLAS on one thread: the workers already fill the cores, and OpenBLAS's own threads only contend
+with them (a (77k, 3) x (3, 3) matmul of a keyframe's local grid took 23 CPU ms with its threads on the shared
+2-core machine against 6 ms on one). The variable is read when a worker loads numpy, so it is set while the
+pool starts its processes and restored when the pool closes.
 """
 
 import multiprocessing
+import os
 from collections import Counter
 from concurrent.futures import Future, ProcessPoolExecutor
 from types import TracebackType
-from typing import Self
+from typing import Final, Self
 
 from realim.sim.frames import FrameMaker, FrameProduct
 from realim.sim.schedule import CameraId
@@ -19,6 +25,7 @@ __all__ = ["Prefetcher"]
 FrameKey = tuple[CameraId, int]
 
 _WORKER: dict[str, FrameMaker] = {}  # the frame maker of a worker process
+_WORKER_ENV: Final = {"OPENBLAS_NUM_THREADS": "1"}
 
 
 def _init_worker(maker: FrameMaker) -> None:
@@ -42,6 +49,10 @@ class Prefetcher:
         self.maker = maker
         self.order = list(dict.fromkeys(uses))
         self.left = Counter(uses)
+        self.saved_env: dict[str, str | None] = {}
+        if workers > 1:  # read by each worker as it starts (the pool spawns them on its first submits)
+            self.saved_env = {name: os.environ.get(name) for name in _WORKER_ENV}
+            os.environ.update(_WORKER_ENV)
         self.pool = (
             ProcessPoolExecutor(
                 workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker, initargs=(maker,)
@@ -81,3 +92,9 @@ class Prefetcher:
         """Stop the workers (pending frames are abandoned)."""
         if self.pool:
             self.pool.shutdown(cancel_futures=True)
+        for name, value in self.saved_env.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        self.saved_env = {}

@@ -24,7 +24,7 @@ from realim.format.skeleton import Joint
 from realim.geometry import transform_points
 from realim.sim.actor import ActorBody
 from realim.sim.building import Building, face_rgb
-from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayInt, NDArrayU8
+from realim.typing import NDArrayBool, NDArrayF32, NDArrayF64, NDArrayFloat, NDArrayI64, NDArrayInt, NDArrayU8
 
 __all__ = [
     "BONES",
@@ -33,6 +33,7 @@ __all__ = [
     "Capsules",
     "DepthNoise",
     "Frame",
+    "RayTiles",
     "SceneRenderer",
     "body_capsules",
     "camera_rays",
@@ -42,6 +43,9 @@ __all__ = [
 
 _REFERENCE_STATURE_M: Final = 1.72
 _NOISE_BANK: Final = 2048  # side of the precomputed standard-normal field depth noise is cut from
+_TILE_EDGE: Final = 8  # pixels; the person is ray-tested per pixel only in tiles its capsules may cover
+# Slack of the tiles' bound over float32 rounding in the per-pixel test (about 1e-6 m at these depths).
+_BOUND_SLACK_M: Final = 1e-3
 
 
 @unique
@@ -164,19 +168,24 @@ def ray_capsule_depth(dirs: NDArrayF32, capsules: Capsules) -> tuple[NDArrayF32,
     return best, which
 
 
+def _minus_dot(x: NDArrayF32, y: NDArrayF32, p: NDArrayF64) -> NDArrayF32:
+    """-(d . p) for rays d = (x, y, 1), in float32."""
+    return -(x * np.float32(p[0]) + y * np.float32(p[1]) + np.float32(p[2]))
+
+
 def _capsule_hits(x: NDArrayF32, y: NDArrayF32, a: NDArrayF64, b: NDArrayF64, r: float) -> NDArrayF32:
     """z-depth of the first hit of rays (x, y, 1) from the origin with one capsule (inf where missed).
 
     The cylinder solves |w - (w.ba / ba.ba) ba| = r for w = t d - a, times ba.ba; the end spheres solve
     |t d - end| = r. Dot products with d = (x, y, 1) are written out (no BLAS: see SceneRenderer._static).
+    A ray that misses a surface has a negative discriminant, so a nan hit that no comparison accepts.
     """
     dd = x * x + y * y + np.float32(1.0)
-    out = np.full(x.shape, np.inf, dtype=np.float32)
+    rdoa = _minus_dot(x, y, a)  # also the sphere at a's
     ba = b - a
     baba = float(ba @ ba)
     if baba > 1e-12:
         bard = x * np.float32(ba[0]) + y * np.float32(ba[1]) + np.float32(ba[2])
-        rdoa = -(x * np.float32(a[0]) + y * np.float32(a[1]) + np.float32(a[2]))
         baoa, oaoa = -float(ba @ a), float(a @ a)
         qa = baba * dd - bard * bard
         qb = baba * rdoa - baoa * bard
@@ -184,15 +193,16 @@ def _capsule_hits(x: NDArrayF32, y: NDArrayF32, a: NDArrayF64, b: NDArrayF64, r:
         with np.errstate(invalid="ignore", divide="ignore"):
             t = (-qb - np.sqrt(h)) / qa
             along = baoa + t * bard
-        side = (h >= 0) & (qa > 1e-12) & (along > 0) & (along < baba) & (t > 0)
-        out[side] = t[side]
-    for end in (a, b):
-        sb = -(x * np.float32(end[0]) + y * np.float32(end[1]) + np.float32(end[2]))
+        side = (qa > 1e-12) & (along > 0) & (along < baba) & (t > 0)
+        out = np.where(side, t, np.float32(np.inf))
+    else:
+        out = np.full(x.shape, np.inf, dtype=np.float32)
+    ends = [(a, rdoa)] if np.array_equal(a, b) else [(a, rdoa), (b, _minus_dot(x, y, b))]  # a sphere: one end
+    for end, sb in ends:
         h = sb * sb - dd * np.float32(float(end @ end) - r * r)
         with np.errstate(invalid="ignore"):
             t_end = (-sb - np.sqrt(h)) / dd
-        cap = (h >= 0) & (t_end > 0) & (t_end < out)
-        out[cap] = t_end[cap]
+        np.copyto(out, t_end, where=(t_end > 0) & (t_end < out))
     return out
 
 
@@ -221,6 +231,27 @@ def _capsule_shading(x: NDArrayF32, y: NDArrayF32, t: NDArrayF32, a: NDArrayF64,
 
 
 @dataclass(frozen=True)
+class RayTiles:
+    """A camera's pixels in square tiles, for bounding the person's image (see `SceneRenderer._body`).
+
+    Attributes:
+        edge: tile edge, pixels (divides the image's width and height).
+        x, y: (N, edge * edge) float32 ray directions (x, y, 1) of each tile's pixels, tile-major.
+        pixel: (N, edge * edge) flat index (row * width + col) of those pixels.
+        centre_x, centre_y: (N,) float32 mean ray of each tile.
+        spread: the largest |d - d_centre| of a pixel's ray d and its tile's centre ray (both with z = 1).
+    """
+
+    edge: int
+    x: NDArrayF32
+    y: NDArrayF32
+    pixel: NDArrayI64
+    centre_x: NDArrayF32
+    centre_y: NDArrayF32
+    spread: float
+
+
+@dataclass(frozen=True)
 class CameraRays:
     """Per-pixel ray directions of a camera in its optical frame (z = 1), at full resolution and on blocks.
 
@@ -229,6 +260,7 @@ class CameraRays:
         full: (H, W, 3) float32 direction of each pixel centre.
         block: block edge of the coarse static render (1 = every pixel).
         coarse: (H / block, W / block, 3) float32 directions through block centres.
+        tiles: the full-resolution rays in tiles.
 
     Both arrays are views of (3, h, w) planes: `full[..., 0]` (x) and `full[..., 1]` (y) are contiguous, so
     the per-pixel arithmetic of the renderer runs on contiguous rows.
@@ -238,6 +270,7 @@ class CameraRays:
     full: NDArrayF32
     block: int
     coarse: NDArrayF32
+    tiles: RayTiles
 
 
 def camera_rays(camera: PinholeCamera, block: int = 1) -> CameraRays:
@@ -251,17 +284,35 @@ def camera_rays(camera: PinholeCamera, block: int = 1) -> CameraRays:
         raise SimError(msg)
     v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
     full = _planar(camera.unproject(np.stack([u, v], axis=-1)))
+    tiles = _ray_tiles(full)
     if block == 1:
-        return CameraRays(camera=camera, full=full, block=1, coarse=full)
+        return CameraRays(camera=camera, full=full, block=1, coarse=full, tiles=tiles)
     centre = (block - 1) / 2.0
     vb, ub = np.mgrid[0 : camera.height // block, 0 : camera.width // block].astype(np.float64) * block + centre
     coarse = _planar(camera.unproject(np.stack([ub, vb], axis=-1)))
-    return CameraRays(camera=camera, full=full, block=block, coarse=coarse)
+    return CameraRays(camera=camera, full=full, block=block, coarse=coarse, tiles=tiles)
 
 
 def _planar(dirs: NDArrayFloat) -> NDArrayF32:
     """(h, w, 3) directions as float32, stored plane by plane (see `CameraRays`)."""
     return np.moveaxis(np.ascontiguousarray(np.moveaxis(dirs, -1, 0), dtype=np.float32), 0, -1)
+
+
+def _ray_tiles(full: NDArrayF32) -> RayTiles:
+    """(H, W, 3) rays -> tiles of the largest edge among 8, 4, 2, 1 that divides H and W."""
+    h, w = full.shape[:2]
+    edge = next(e for e in (_TILE_EDGE, 4, 2, 1) if h % e == 0 and w % e == 0)
+
+    def tiled(plane: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(
+            plane.reshape(h // edge, edge, w // edge, edge).transpose(0, 2, 1, 3).reshape(-1, edge * edge)
+        )
+
+    x, y = tiled(full[..., 0]), tiled(full[..., 1])
+    cx, cy = x.mean(axis=1, dtype=np.float64), y.mean(axis=1, dtype=np.float64)
+    spread = float(np.sqrt(np.max((x - cx[:, None]) ** 2 + (y - cy[:, None]) ** 2)))
+    pixel = tiled(np.arange(h * w, dtype=np.int64).reshape(h, w))
+    return RayTiles(edge, x, y, pixel, cx.astype(np.float32), cy.astype(np.float32), spread)
 
 
 @dataclass(frozen=True)
@@ -314,48 +365,57 @@ class SceneRenderer:
         rays = np.empty((h, w, 6), dtype=np.float32)
         rays[..., :3] = origin
         # R @ d written out on the direction planes: no BLAS (its threads contend with open3d's, 50x slower on 2
-        # cores) and 4x faster than einsum, with the same sums in the same order.
+        # cores) and 4x faster than einsum, with the same sums in the same order; two scratch planes, no others.
         x, y, z = dirs[..., 0], dirs[..., 1], dirs[..., 2]
+        row, term = np.empty((h, w), dtype=np.float32), np.empty((h, w), dtype=np.float32)
         for k in range(3):
-            rays[..., 3 + k] = (x * R[k, 0] + y * R[k, 1]) + z * R[k, 2]
+            np.multiply(x, R[k, 0], out=row)
+            row += np.multiply(y, R[k, 1], out=term)
+            row += np.multiply(z, R[k, 2], out=term)
+            rays[..., 3 + k] = row
         hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
         t = hit["t_hit"].numpy()
-        face = hit["primitive_ids"].numpy().astype(np.int64)
-        face[~np.isfinite(t)] = len(self.face_rgb) - 1  # the black entry: nothing hit
-        return t.reshape(h, w), self.face_rgb[face].reshape(h, w, 3)
+        # A ray that hits nothing has primitive id INVALID_ID (2^32 - 1): clipped, it picks the last, black entry.
+        rgb = np.take(self.face_rgb, hit["primitive_ids"].numpy(), axis=0, mode="clip")
+        return t.reshape(h, w), rgb.reshape(h, w, 3)
 
     def _body(self, rays: CameraRays, capsules_cam: Capsules, depth: NDArrayF32, rgb: NDArrayU8) -> None:
         """Draw the person into full-resolution depth and colour, in place, where it is nearer.
 
-        Depth first, colour after: each capsule is depth-tested on its image box (the first nearest capsule
-        wins a pixel), then each pixel the person won is shaded once, by its capsule. The same pixels as
-        shading every capsule where it is nearer, in capsule order, without shading the pixels later capsules
-        overdraw (the body overlaps itself at every joint).
+        Depth first, colour after: each capsule is depth-tested on the pixels of the tiles it may cover
+        (`_capsule_tiles`; the first nearest capsule wins a pixel), then each pixel the person won is shaded
+        once, by its capsule. The same pixels as shading every capsule where it is nearer, in capsule order,
+        over its whole image box (the tiles hold every pixel a capsule hits), without testing the box's empty
+        pixels or shading the pixels later capsules overdraw (the body overlaps itself at every joint).
         """
-        owner = np.full(depth.shape, -1, dtype=np.int8)  # the capsule seen at each pixel; -1 the scene
-        boxes = []
-        for c in range(capsules_cam.radius_m.size):
+        tiles = rays.tiles
+        depth_flat = depth.reshape(-1)  # views: assignments draw into the frame
+        rgb_flat = rgb.reshape(-1).view("V3")  # one 3-byte item per pixel: np.put stores colours 4x faster
+        owner = np.full(depth_flat.size, -1, dtype=np.int8)  # the capsule seen at each pixel; -1 the scene
+        won = []  # per capsule: the pixels it won when tested, their rays
+        for c, box in enumerate(_capsule_boxes(rays.camera, capsules_cam)):
             a, b, r = capsules_cam.a[c], capsules_cam.b[c], float(capsules_cam.radius_m[c])
-            box = _capsule_box(rays.camera, a, b, r)
-            if box is None:
+            ids = np.zeros(0, dtype=np.int64) if box is None else _capsule_tiles(rays, a, b, r, box)
+            if ids.size == 0:
                 continue
-            r0, r1, c0, c1 = box
-            t = _capsule_hits(rays.full[r0:r1, c0:c1, 0], rays.full[r0:r1, c0:c1, 1], a, b, r)
-            region = depth[r0:r1, c0:c1]  # views: assignments below draw into the frame
-            nearer = t < region
-            region[nearer] = t[nearer]
-            owner[r0:r1, c0:c1][nearer] = c
-            boxes.append((c, box))
-        for c, (r0, r1, c0, c1) in boxes:
-            mine = owner[r0:r1, c0:c1] == c
+            pixel = tiles.pixel[ids].reshape(-1)
+            x, y = tiles.x[ids].reshape(-1), tiles.y[ids].reshape(-1)
+            t = _capsule_hits(x, y, a, b, r)
+            nearer = t < depth_flat[pixel]
+            pixel = pixel[nearer]
+            depth_flat[pixel] = t[nearer]
+            owner[pixel] = c
+            won.append((c, pixel, x[nearer], y[nearer]))
+        for c, tested, x, y in won:
+            mine = owner[tested] == c
             if not mine.any():
                 continue
             a, b, r = capsules_cam.a[c], capsules_cam.b[c], float(capsules_cam.radius_m[c])
-            tn = depth[r0:r1, c0:c1][mine]
-            x, y = rays.full[r0:r1, c0:c1, 0][mine], rays.full[r0:r1, c0:c1, 1][mine]
-            cos = _capsule_shading(x, y, tn, a, b, r)
-            shade = np.clip(self.part_rgb[capsules_cam.part[c]] * (0.45 + 0.55 * cos)[:, None], 0, 255)
-            rgb[r0:r1, c0:c1][mine] = shade.astype(np.uint8)  # cast first: a masked store of uint8 is 2x faster
+            pixel = tested[mine]
+            cos = _capsule_shading(x[mine], y[mine], depth_flat[pixel], a, b, r)
+            # part colours are at most 229 and 0.45 + 0.55 |cos| at most 1 (to rounding): no clipping to 255
+            shade = np.multiply.outer(0.45 + 0.55 * cos, self.part_rgb[capsules_cam.part[c]]).astype(np.uint8)
+            np.put(rgb_flat, pixel, shade.reshape(-1).view("V3"))
 
     def render(
         self,
@@ -393,42 +453,94 @@ class SceneRenderer:
         return Frame(rgb=rgb, depth_mm=self._sensor_depth(t, rng, depth_max_m), depth_true_m=t)
 
     def _sensor_depth(self, z_m: NDArrayF32, rng: np.random.Generator, depth_max_m: float) -> np.ndarray:
-        """Exact z-depth -> the sensor's 16-bit mm: noise ~ z^2, holes at depth edges, 0 out of range."""
-        h, w = z_m.shape
+        """Exact z-depth -> the sensor's 16-bit mm: noise ~ z^2, holes at depth edges, 0 out of range.
+
+        In float32 and in place where it can be (a 1280 x 720 frame is 3.7 MB a plane): the same operations
+        in the same order as the plain expressions in the comments, so the same bits.
+        """
+        noise, (h, w) = self.noise, z_m.shape
         oy, ox = rng.integers(0, _NOISE_BANK - h + 1), rng.integers(0, _NOISE_BANK - w + 1)
         finite = np.isfinite(z_m)
-        z = np.where(finite, z_m, 0.0).astype(np.float32)
-        noisy = z + self.noise.sd_per_m2 * z * z * self.normal_bank[oy : oy + h, ox : ox + w]
+        z = np.where(finite, z_m, np.float32(0.0))
+        noisy = np.multiply(z, np.float32(noise.sd_per_m2))  # noisy = z + sd * z * z * normal
+        noisy *= z
+        noisy *= self.normal_bank[oy : oy + h, ox : ox + w]
+        noisy += z
         jump = np.zeros((h, w), dtype=bool)
-        rel = np.abs(np.diff(z, axis=1)) > self.noise.edge_jump * np.maximum(z[:, 1:], z[:, :-1])
-        jump[:, 1:] |= rel
-        jump[:, :-1] |= rel
-        rel = np.abs(np.diff(z, axis=0)) > self.noise.edge_jump * np.maximum(z[1:], z[:-1])
-        jump[1:] |= rel
-        jump[:-1] |= rel
-        hole = jump & (self.uniform_bank[oy : oy + h, ox : ox + w] < self.noise.edge_hole_prob)
-        valid = finite & ~hole & (noisy >= self.noise.min_m) & (z <= depth_max_m)
-        return np.where(valid, np.rint(noisy * 1000.0), 0).astype(np.uint16)
+        for axis in (0, 1):  # |z_next - z| > edge_jump * max(z_next, z) marks both pixels
+            ahead = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+            behind = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+            step = np.subtract(z[ahead], z[behind])
+            np.abs(step, out=step)
+            bound = np.maximum(z[ahead], z[behind])
+            bound *= np.float32(noise.edge_jump)
+            edge = np.greater(step, bound)
+            jump[ahead] |= edge
+            jump[behind] |= edge
+        keep = np.less(self.uniform_bank[oy : oy + h, ox : ox + w], noise.edge_hole_prob)  # a hole if at an edge
+        keep &= jump
+        np.logical_not(keep, out=keep)
+        keep &= finite
+        keep &= noisy >= noise.min_m
+        keep &= z <= depth_max_m
+        noisy *= 1000.0  # where(keep, rint(noisy * 1000), 0) as uint16
+        np.rint(noisy, out=noisy)
+        noisy *= keep
+        return noisy.astype(np.uint16)
 
 
-def _capsule_box(cam: PinholeCamera, a: NDArrayF64, b: NDArrayF64, r: float) -> tuple[int, int, int, int] | None:
-    """Pixel box (row0, row1, col0, col1), half-open, that holds a capsule's image; None if it is off-screen.
+PixelBox = tuple[int, int, int, int]
+"""(row0, row1, col0, col1) of an image region, half-open."""
 
-    The capsule's bounding box corners are projected (with distortion) and the box is widened by 3 pixels;
-    a capsule reaching behind 0.05 m of the camera takes the whole image.
+
+def _capsule_boxes(cam: PinholeCamera, capsules: Capsules) -> list[PixelBox | None]:
+    """Pixel box of each capsule's image; None where a capsule is off-screen.
+
+    Each capsule's bounding box corners are projected (with distortion) and the box is widened by 3 pixels;
+    a capsule reaching behind 0.05 m of the camera takes the whole image. All corners go through one
+    projection (the same values as one capsule at a time: the projection is per point).
     """
-    lo, hi = np.minimum(a, b) - r, np.maximum(a, b) + r
-    if hi[2] <= 0.05:
-        return None
-    if lo[2] <= 0.05:
-        return 0, cam.height, 0, cam.width
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    uv, _ = cam.project(corners)
-    c0, r0 = np.floor(uv.min(axis=0)).astype(int) - 3
-    c1, r1 = np.ceil(uv.max(axis=0)).astype(int) + 4
-    r0, c0 = max(r0, 0), max(c0, 0)
-    r1, c1 = min(r1, cam.height), min(c1, cam.width)
-    return (r0, r1, c0, c1) if r1 > r0 and c1 > c0 else None
+    r = capsules.radius_m[:, None]
+    lo, hi = np.minimum(capsules.a, capsules.b) - r, np.maximum(capsules.a, capsules.b) + r
+    upper = np.array([[x, y, z] for x in (False, True) for y in (False, True) for z in (False, True)])
+    corners = np.where(upper, hi[:, None], lo[:, None])  # (C, 8, 3)
+    with np.errstate(invalid="ignore"):  # corners at z = 0 project to nan: those capsules are not boxed so
+        uv, _ = cam.project(corners)
+        first = np.floor(uv.min(axis=1)).astype(int) - 3  # (C, 2) col0, row0
+        last = np.ceil(uv.max(axis=1)).astype(int) + 4
+    boxes: list[PixelBox | None] = []
+    for c in range(r.size):
+        if hi[c, 2] <= 0.05:
+            boxes.append(None)
+        elif lo[c, 2] <= 0.05:
+            boxes.append((0, cam.height, 0, cam.width))
+        else:
+            r0, r1 = max(int(first[c, 1]), 0), min(int(last[c, 1]), cam.height)
+            c0, c1 = max(int(first[c, 0]), 0), min(int(last[c, 0]), cam.width)
+            boxes.append((r0, r1, c0, c1) if r1 > r0 and c1 > c0 else None)
+    return boxes
+
+
+def _capsule_tiles(rays: CameraRays, a: NDArrayF64, b: NDArrayF64, r: float, box: PixelBox) -> NDArrayI64:
+    """Indices of the tiles (`RayTiles`) that may hold a pixel whose ray hits a capsule, in its image box.
+
+    If pixel ray d hits the capsule at z-depth z, the point z d lies within r of the axis, so the tile's centre
+    ray at the same depth lies within r + z |d - d_centre| <= r + z_far spread: the centre ray hits the capsule
+    widened by that much. Each tile of the box is tested so on its centre ray (a camera inside the widened
+    capsule keeps every tile).
+    """
+    tiles, (r0, r1, c0, c1) = rays.tiles, box
+    e = tiles.edge
+    rows, cols = np.arange(r0 // e, -(-r1 // e)), np.arange(c0 // e, -(-c1 // e))
+    ids = (rows[:, None] * (rays.camera.width // e) + cols).reshape(-1)
+    z_far_m = max(float(a[2]), float(b[2])) + r
+    reach_m = r + z_far_m * tiles.spread + _BOUND_SLACK_M
+    axis = b - a
+    s = float(np.clip(-(a @ axis) / max(float(axis @ axis), 1e-12), 0.0, 1.0))
+    if float(np.linalg.norm(a + s * axis)) <= reach_m:  # the camera is inside the widened capsule
+        return ids
+    t = _capsule_hits(tiles.centre_x[ids], tiles.centre_y[ids], a, b, reach_m)
+    return ids[np.isfinite(t)]
 
 
 def visible_points(depth_true_m: NDArrayF32, uv: NDArrayF64, z_m: NDArrayF64, margin_m: NDArrayFloat) -> NDArrayBool:

@@ -1,23 +1,39 @@
 """The renderer's fast paths give the same pixels as their plain forms, on the default rig's rear camera.
 
-The person is depth-tested for all capsules before it is shaded once per pixel, the rays are rotated plane by
-plane, and depth PNGs are deflated by ISA-L: each is checked here against the straightforward computation it
-replaced (painting capsules in order, einsum, OpenCV's PNG decoder), at the rig's full 1280 x 720.
+The person is depth-tested for all capsules, each only on the tiles its bound keeps, before it is shaded once
+per pixel; the rays are rotated plane by plane and the building's colours gathered with the misses clipped to
+black; the sensor depth model runs in place; JPEGs are encoded from OpenCV's channel swap; depth PNGs are
+deflated by ISA-L: each is checked here against the straightforward computation it replaced (painting capsules
+in order over their whole boxes, einsum, a masked gather, the model's plain expressions, a reversed copy,
+OpenCV's PNG decoder), at the rig's full 1280 x 720.
 """
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from realim.geometry import se3
 from realim.raw.rig import Mount, load_rig
+from realim.raw.rtabmap.codecs import encode_image
 from realim.sim.actor import mean_body
 from realim.sim.building import default_building
 from realim.sim.depthpng import encode_depth_png
-from realim.sim.sensors import Capsules, SceneRenderer, _capsule_box, _capsule_hits, body_capsules, camera_rays
+from realim.sim.sensors import (
+    _NOISE_BANK,
+    Capsules,
+    SceneRenderer,
+    _capsule_boxes,
+    _capsule_hits,
+    body_capsules,
+    camera_rays,
+)
 from realim.typing import NDArrayF32, NDArrayF64, NDArrayU8
 
+NDArrayU16 = npt.NDArray[np.uint16]
+
 REAR = load_rig().rear.camera
+DEPTH_MAX_M = 6.0
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +56,8 @@ def _pose_and_person(seed: int) -> tuple[NDArrayF64, Capsules]:
 def _paint_in_order(capsules: Capsules, depth: NDArrayF32, rgb: NDArrayU8, part_rgb: NDArrayF32) -> None:
     """The plain painter: each capsule shaded (row form) where it is nearer than what is drawn, in order."""
     rays = camera_rays(REAR)
-    for c in range(capsules.radius_m.size):
+    for c, box in enumerate(_capsule_boxes(REAR, capsules)):
         a, b, r = capsules.a[c], capsules.b[c], float(capsules.radius_m[c])
-        box = _capsule_box(REAR, a, b, r)
         if box is None:
             continue
         r0, r1, c0, c1 = box
@@ -60,7 +75,7 @@ def _paint_in_order(capsules: Capsules, depth: NDArrayF32, rgb: NDArrayU8, part_
         rgb[r0:r1, c0:c1][nearer] = np.clip(part_rgb[capsules.part[c]] * (0.45 + 0.55 * cos)[:, None], 0, 255)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 6, 7])
 def test_the_person_drawn_once_equals_painting_capsules_in_order(renderer: SceneRenderer, seed: int) -> None:
     T_map_optical, capsules = _pose_and_person(seed)
     rays = camera_rays(REAR, block=2)
@@ -73,7 +88,7 @@ def test_the_person_drawn_once_equals_painting_capsules_in_order(renderer: Scene
     assert np.array_equal(drawn.depth_true_m, depth) and np.array_equal(drawn.rgb, rgb)
 
 
-def test_rays_rotated_plane_by_plane_equal_einsum(renderer: SceneRenderer) -> None:
+def test_rays_rotated_plane_by_plane_and_colours_gathered_equal_the_plain_forms(renderer: SceneRenderer) -> None:
     import open3d as o3d
 
     T_map_optical, _ = _pose_and_person(4)
@@ -83,9 +98,54 @@ def test_rays_rotated_plane_by_plane_equal_einsum(renderer: SceneRenderer) -> No
     rays = np.empty((dirs.shape[0] * dirs.shape[1], 6), dtype=np.float32)
     rays[:, :3] = origin
     np.einsum("ij,kj->ik", dirs.reshape(-1, 3), R, out=rays[:, 3:])
-    t_plain = renderer.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy().reshape(dirs.shape[:2])
-    assert np.isfinite(t_plain).mean() > 0.5  # walls and floor; no ceiling
-    assert np.array_equal(t_fast, t_plain, equal_nan=True) and rgb_fast.shape == (*dirs.shape[:2], 3)
+    hit = renderer.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
+    t_plain = hit["t_hit"].numpy()
+    face = hit["primitive_ids"].numpy().astype(np.int64)
+    face[~np.isfinite(t_plain)] = len(renderer.face_rgb) - 1  # the black entry
+    assert 0.5 < np.isfinite(t_plain).mean() < 1.0  # walls and floor; no ceiling
+    assert np.array_equal(t_fast, t_plain.reshape(dirs.shape[:2]), equal_nan=True)
+    assert np.array_equal(rgb_fast, renderer.face_rgb[face].reshape(*dirs.shape[:2], 3))
+
+
+def _plain_sensor_depth(renderer: SceneRenderer, z_m: NDArrayF32, rng: np.random.Generator) -> NDArrayU16:
+    """The sensor depth model as plain whole-array expressions (the form the in-place one replaced)."""
+    h, w = z_m.shape
+    oy, ox = rng.integers(0, _NOISE_BANK - h + 1), rng.integers(0, _NOISE_BANK - w + 1)
+    noise = renderer.noise
+    finite = np.isfinite(z_m)
+    z = np.where(finite, z_m, 0.0).astype(np.float32)
+    noisy = z + noise.sd_per_m2 * z * z * renderer.normal_bank[oy : oy + h, ox : ox + w]
+    jump = np.zeros((h, w), dtype=bool)
+    rel = np.abs(np.diff(z, axis=1)) > noise.edge_jump * np.maximum(z[:, 1:], z[:, :-1])
+    jump[:, 1:] |= rel
+    jump[:, :-1] |= rel
+    rel = np.abs(np.diff(z, axis=0)) > noise.edge_jump * np.maximum(z[1:], z[:-1])
+    jump[1:] |= rel
+    jump[:-1] |= rel
+    hole = jump & (renderer.uniform_bank[oy : oy + h, ox : ox + w] < noise.edge_hole_prob)
+    valid = finite & ~hole & (noisy >= noise.min_m) & (z <= DEPTH_MAX_M)
+    return np.where(valid, np.rint(noisy * 1000.0), 0).astype(np.uint16)
+
+
+@pytest.mark.parametrize("seed", [8, 9])
+def test_sensor_depth_in_place_equals_the_plain_model(renderer: SceneRenderer, seed: int) -> None:
+    T_map_optical, capsules = _pose_and_person(seed)
+    frame = renderer.render(camera_rays(REAR, 2), T_map_optical, capsules, np.random.default_rng(seed),
+                            depth_max_m=DEPTH_MAX_M)  # fmt: skip
+    plain = _plain_sensor_depth(renderer, frame.depth_true_m, np.random.default_rng(seed))
+    assert np.array_equal(frame.depth_mm, plain)
+    valid = frame.depth_mm > 0
+    assert valid.mean() > 0.3 and (np.isfinite(frame.depth_true_m) & ~valid).mean() > 0.01  # holes and range cuts
+
+
+def test_jpeg_from_the_channel_swap_equals_the_reversed_copy(renderer: SceneRenderer) -> None:
+    T_map_optical, capsules = _pose_and_person(10)
+    rgb = renderer.render(camera_rays(REAR, 2), T_map_optical, capsules, np.random.default_rng(10),
+                          depth_max_m=DEPTH_MAX_M).rgb  # fmt: skip
+    ok, plain = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 80])
+    assert ok and encode_image(rgb, quality=80) == plain.tobytes()
+    bgr = cv2.imdecode(plain, cv2.IMREAD_COLOR)
+    assert bgr is not None and np.abs(bgr[..., ::-1].astype(int) - rgb).mean() < 4  # RGB in, RGB out (not swapped)
 
 
 def test_depth_png_decodes_to_the_rendered_depth(renderer: SceneRenderer) -> None:
