@@ -38,8 +38,8 @@ def test_distance_losses_are_the_mean_euclidean_error_and_differentiable_at_a_hi
     # the MSE weights the far frame 16 x the near one (its error squared), the distance 4 x
     assert float(trajectory_loss(pred, true)) == pytest.approx((0.25 + 4.0) / 8)
     hit = true.clone().requires_grad_(True)
-    trajectory_loss(hit, true, distance=True).backward()
-    assert hit.grad is not None and bool(torch.isfinite(hit.grad).all())
+    (grad,) = torch.autograd.grad(trajectory_loss(hit, true, distance=True), hit)
+    assert bool(torch.isfinite(grad).all())
 
 
 def test_heatmap_loss_is_scaled_bce_and_prefers_the_true_cell() -> None:

@@ -89,9 +89,11 @@ def test_pose_networks_place_relative_poses_on_the_path_they_follow() -> None:
     # TR alone, whose root only L_pose supervises, keeps the authors' placing: a root offset in its pose moves
     # its path (head output 0, the pose's root 0.5 m ahead: the root goes 0.5 m ahead)
     tr = Forecaster(ModelKind.TR, load_config("compact"), V1).eval()
-    torch.nn.init.zeros_(tr.posenet.head.weight)
-    torch.nn.init.zeros_(tr.posenet.head.bias)
-    tr.posenet.head.bias[3 * ROOT] = 0.5
+    head = tr.posenet.head
+    assert isinstance(head, torch.nn.Linear)
+    torch.nn.init.zeros_(head.weight)
+    torch.nn.init.zeros_(head.bias)
+    head.bias[3 * ROOT] = 0.5
     out = tr(history, torch.zeros(2, 40, 40))
     assert torch.allclose(out.path_xy, torch.tensor([0.5, 0.0]).expand(2, 15, 2))
     assert torch.allclose(out.joints[:, :, ROOT, :2], out.path_xy, atol=1e-6)
