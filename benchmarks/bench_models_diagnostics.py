@@ -38,6 +38,7 @@ from realim.format.skeleton import ROOT
 from realim.io import atomic_file
 from realim.models.checkpoint import build_model, load_checkpoint
 from realim.models.heatmaps import MapGeometry, binary_heatmaps, gaussian_heatmaps, soft_argmax
+from realim.models.network import Forecaster
 
 FAR_M = 1.0  # softmax weight farther than this from the argmax cell counts as the "background pull"
 
@@ -119,9 +120,8 @@ def history_encoding(ds: WindowDataset, geometry: MapGeometry, std_cells: float,
 
 
 @torch.no_grad()
-def checkpoint_heatmaps(ds: WindowDataset, checkpoint: Path, protocol: Protocol) -> dict[str, list[float]]:
+def checkpoint_heatmaps(ds: WindowDataset, model: Forecaster, protocol: Protocol) -> dict[str, list[float]]:
     """(d) A trained PathNet's heatmaps on the val set: soft-argmax and argmax errors, peak, far weight, bias."""
-    model = build_model(load_checkpoint(checkpoint))
     if model.pathnet is None:
         return {}
     geometry, beta = model.pathnet.geometry, model.pathnet.config.softargmax_beta
@@ -151,10 +151,9 @@ def checkpoint_heatmaps(ds: WindowDataset, checkpoint: Path, protocol: Protocol)
 
 
 @torch.no_grad()
-def path_only(ds: WindowDataset, checkpoint: Path, protocol: Protocol) -> dict[str, list[float]]:
+def path_only(ds: WindowDataset, model: Forecaster, protocol: Protocol) -> dict[str, list[float]]:
     """(e) The whole model's root path with the full history and with a path-only one (every joint but the root
-    missing, as tracking data gives): PoseNet's root offset is added to PathNet's path (the authors' placing)."""
-    model = build_model(load_checkpoint(checkpoint))
+    missing, as tracking data gives), against PathNet's path alone (the two differ by any root offset of the pose)."""
     history = torch.from_numpy(to_actor(ds.history_map, ds.T_map_actor))
     true_xy = torch.from_numpy(to_actor(ds.future_map, ds.T_map_actor)[:, :, ROOT, :2])
     local_map = torch.from_numpy(ds.local_map)
@@ -219,8 +218,9 @@ def run(dataset: Path, split: str, protocol_name: str, checkpoint: Path | None) 
     }
     if checkpoint is not None:
         result["checkpoint"] = str(checkpoint)
-        result["checkpoint_heatmaps"] = checkpoint_heatmaps(ds, checkpoint, protocol)
-        result["path_only"] = path_only(ds, checkpoint, protocol)
+        model = build_model(load_checkpoint(checkpoint))
+        result["checkpoint_heatmaps"] = checkpoint_heatmaps(ds, model, protocol)
+        result["path_only"] = path_only(ds, model, protocol)
     return result
 
 
