@@ -34,7 +34,7 @@ from sqlalchemy.orm import Session
 from test_submissions import _new_team, _snapshot, _zip
 
 from realim.benchmark.prediction import read_prediction, write_prediction
-from realim.leaderboard.models import Kind, Phase, Result, State, Submission, Team, Token
+from realim.leaderboard.models import Phase, Result, State, Submission, Team, Token
 from realim.leaderboard.queue import event
 from realim.leaderboard.server import Spawned, spawn
 from realim.leaderboard.web import SESSION_COOKIE
@@ -215,7 +215,7 @@ def _unique_forecast(live: Live, out: Path) -> Path:
     file has (the hosted baselines' private halves are public in the closed phase, on the same sequences)."""
     ps = live.phase_set("test")
     pred = read_prediction(live.prediction("cv", "test"), protocol=ps.protocol, expected_ids=ps.window_ids)
-    noise = np.random.default_rng().normal(0.0, 0.03, size=pred.joints.shape).astype(np.float32)
+    noise = np.random.default_rng(15).normal(0.0, 0.03, size=pred.joints.shape).astype(np.float32)  # reproducible
     write_prediction(out, replace(pred, joints=pred.joints + noise))  # every joint: the pose errors change too
     return out
 
@@ -238,14 +238,18 @@ def _plant_failure(live: Live, secret_message: str, folder: Path) -> tuple[int, 
             event(session, failed_id, State.FAILED, secret_message)
             result = session.get_one(Result, session.get_one(Submission, scored["submission"]).result_id)
             private = (_floats(result.private) | _floats(result.record)) - _floats(result.public)
-            # figures every file of the set shares (those of the truth alone) are on the hosted rows' public pages
-            # of the closed phase by design; a leak is a figure of this file
-            hosted = sql_select(Result).join(Submission, Submission.result_id == Result.id)
-            for other in session.scalars(hosted.where(Submission.kind != Kind.PARTICIPANT.value)):
-                private -= _floats(other.record)
+            # a leak is a figure of this file alone: those of the truth alone are on the hosted rows' public pages
+            # of the closed phase by design, and one of another file's figures may equal one of these by chance
+            for other in session.scalars(sql_select(Result).where(Result.id != result.id)):
+                private -= _floats(other.record) | _floats(other.public) | _floats(other.private)
     finally:
         db.dispose()
     return failed_id, {f for f in private if abs(f) > 1.0}  # 0.0, 1.0, rates: in every body; figures are unique
+
+
+def _numbers(text: str) -> set[float]:
+    """The decimal numbers written in a JSON or CSV body (a figure's digits inside a longer number are not it)."""
+    return {float(token) for token in re.findall(r"(?<![\w.])-?\d+\.\d+(?:[eE][-+]?\d+)?(?![\w.])", text)}
 
 
 def _max_id(live: Live) -> int:
@@ -269,6 +273,7 @@ def _states(live: Live) -> dict[int, tuple[str, bool]]:
 def test_no_route_shows_a_team_another_teams_private_figures_or_failure_messages(live: Live, tmp_path: Path) -> None:
     secret = f"failure-{uuid.uuid4().hex}"
     failed_id, private = _plant_failure(live, secret, tmp_path)
+    assert len(private) > 10  # the file's own figures, for the check below to find
     spy = _new_team(live, "spy")
     with live.client(spy) as c:
         cookie = c.post("/login", data={"token": spy}, follow_redirects=False).cookies[SESSION_COOKIE]
@@ -299,7 +304,7 @@ def test_no_route_shows_a_team_another_teams_private_figures_or_failure_messages
     leaks = [route for route, text in bodies if secret in text]
     assert not leaks, leaks
     json_bodies = [(route, text) for route, text in bodies if "/api/" in route]
-    figure_leaks = [(route, f) for route, text in json_bodies for f in private if repr(f) in text]
+    figure_leaks = [(route, f) for route, text in json_bodies for f in private & _numbers(text)]
     assert not figure_leaks, figure_leaks[:5]
     with live.client() as c:  # the owner does see its own message (so the check above could fail)
         owner_view = c.get(f"/api/v1/submissions/{failed_id}", headers={"Authorization": f"Bearer {live.admin}"})
