@@ -81,10 +81,11 @@ def gaussian_heatmaps(xy_m: Tensor, geometry: MapGeometry, std_cells: float = 2.
     """
     uv = cell_coordinates(xy_m, geometry)
     cells = torch.arange(geometry.size, dtype=xy_m.dtype, device=xy_m.device)
-    du2 = (cells - uv[..., 0, None]) ** 2  # (..., size) over columns
-    dv2 = (cells - uv[..., 1, None]) ** 2  # (..., size) over rows
-    d2 = dv2[..., :, None] + du2[..., None, :]
-    return torch.exp(-0.5 * d2 / std_cells**2) / (std_cells * math.sqrt(2.0 * math.pi))
+    k = -0.5 / std_cells**2
+    # separable: exp(k (du^2 + dv^2)) is the outer product of a row and a column profile (2 size exps, not size^2)
+    over_columns = torch.exp(k * (cells - uv[..., 0, None]) ** 2)  # (..., size)
+    over_rows = torch.exp(k * (cells - uv[..., 1, None]) ** 2) / (std_cells * math.sqrt(2.0 * math.pi))
+    return over_rows[..., :, None] * over_columns[..., None, :]
 
 
 def binary_heatmaps(xy_m: Tensor, geometry: MapGeometry) -> Tensor:

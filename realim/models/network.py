@@ -123,7 +123,8 @@ class Forecaster(nn.Module):
         return Forecast(path_xy=path, path_maps=maps, joints=self.follow(history, path if path_xy is None else path_xy))
 
     def for_inference(self) -> "Forecaster":
-        """A copy for prediction: eval mode, no gradients, PathNet's batch norms folded into its convolutions.
+        """A copy for prediction: eval mode, no gradients, PathNet's batch norms folded into its convolutions, and
+        PoseNet's folded decoder step computed once (`PoseNet.freeze`).
 
         The same forecasts (to float rounding) for less time per forecast (docs/models.md, Latency); the copy's
         state dict is not a checkpoint's layout, so train and save the original.
@@ -132,6 +133,8 @@ class Forecaster(nn.Module):
         if model.pathnet is not None:
             for block in model.pathnet.blocks():
                 fold_batch_norm(block)
+        if isinstance(model.posenet, PoseNet):
+            model.posenet.freeze()
         return model
 
     def follow(self, history: Tensor, path_xy: Tensor) -> Tensor:

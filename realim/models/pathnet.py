@@ -6,6 +6,7 @@ Module and parameter names follow the authors' `models/pathnet.py`, so the param
 then has to learn that permutation); realim keeps the intended (B, F, S, S) layout. See docs/models.md.
 """
 
+import itertools
 import math
 from collections import OrderedDict
 
@@ -49,12 +50,11 @@ def fold_batch_norm(block: nn.Sequential) -> None:
     if block.training:
         msg = "fold_batch_norm: the block is training; fold only eval-mode (prediction) copies"
         raise ModelError(msg)
-    names = list(block._modules)
-    for conv_name, norm_name in zip(names[0::3], names[1::3], strict=True):
-        conv, norm = block._modules[conv_name], block._modules[norm_name]
+    layers = list(block.named_children())
+    for (conv_name, conv), (norm_name, norm) in itertools.pairwise(layers):
         if isinstance(conv, nn.Conv2d) and isinstance(norm, nn.BatchNorm2d):
             block._modules[conv_name] = nn.utils.fusion.fuse_conv_bn_eval(conv, norm)
-            block._modules[norm_name] = nn.Identity()
+            del block._modules[norm_name]  # not an Identity left in its place: a module call costs some 5 us
 
 
 class PathNet(nn.Module):

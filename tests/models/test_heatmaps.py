@@ -46,6 +46,9 @@ def test_gaussian_heatmaps_are_the_authors_normal_density_in_cells() -> None:
     assert g.shape == (40, 40) and float(g.max()) == pytest.approx(peak, rel=1e-6)  # 0.1995, not 1
     assert divmod(int(g.argmax()), 40) == (10, 25)
     assert float(g[10, 27]) == pytest.approx(peak * math.exp(-0.5 * 4 / 4), rel=1e-6)  # two cells: one std
+    rows, cols = torch.meshgrid(torch.arange(40.0), torch.arange(40.0), indexing="ij")  # the 2-D density directly
+    direct = peak * torch.exp(-0.5 * ((rows - 10) ** 2 + (cols - 25) ** 2) / 4)
+    assert torch.allclose(g, direct, rtol=1e-5, atol=1e-12)
     far = gaussian_heatmaps(torch.tensor([[50.0, 0.0]]), GEO)[0]  # off the map: clipped to its edge
     assert int(far.argmax()) % 40 == 39
 
