@@ -45,6 +45,7 @@ from realim.models.network import Forecaster, InputSpec, count_parameters
 from realim.models.predictor import predict_checkpoint
 from realim.sim.building import DEFAULT_BUILDINGS, make_building
 from realim.sim.floorplan import PlaceKind
+from realim.sim.synth import building_specs
 
 # (row label, checkpoint file in --checkpoints or a baseline, map fed at prediction: None = the model's own)
 ROWS: tuple[tuple[str, str, MapVariant | None], ...] = (
@@ -62,6 +63,8 @@ ROWS: tuple[tuple[str, str, MapVariant | None], ...] = (
     ),
     ("PathNet+GRU, one-hot labels (shipped before issue 12)", "pathnet-gru-compact-onehot.pt", None),
     ("PathNet+GRU, MSE path losses, trained on 12 buildings", "pathnet-gru-compact-wide.pt", None),
+    ("TR, trained on the 5 default buildings", "tr-compact-five.pt", None),
+    ("PathNet+GRU, trained on the 5 default buildings", "pathnet-gru-compact-five.pt", None),
     ("PathNet (partial), trained so", "pathnet-gru-compact-partial-map.pt", None),
     ("PathNet (unknown), trained so", "pathnet-gru-compact-unknown-map.pt", None),
     ("PathNet (partial), at test only", "pathnet-gru-compact.pt", MapVariant.PARTIAL),
@@ -155,7 +158,9 @@ def latency(out: Path | None) -> None:
 
 def _junctions(dataset: DatasetReader, truth: Truth) -> np.ndarray | None:
     """(W,) windows whose future passes within JUNCTION_RADIUS_M of a junction, or None without Sim-IM sources."""
-    specs = {(s.code, s.seed): s for s in DEFAULT_BUILDINGS}
+    source = dataset.manifest.get("source", {})
+    made = building_specs(int(source["buildings"]), int(source["seed"])) if source.get("kind") == "sim-im" else []
+    specs = {(s.code, s.seed): s for s in [*DEFAULT_BUILDINGS, *made]}  # the seeded extras h6.. too
     out = np.zeros(truth.future.shape[0], dtype=bool)
     for s, seq_id in enumerate(truth.index.sequence_ids):
         sim = dataset.sequence(seq_id).manifest.get("source", {}).get("simulator")

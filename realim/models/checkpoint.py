@@ -47,7 +47,8 @@ REFERENCE_WEIGHTS: Final = "pathnet-gru-compact.pt"
 
 
 def reference_checkpoint() -> Path:
-    """The shipped PathNet+GRU `compact` weights, trained on the default Sim-IM dataset (docs/models.md)."""
+    """The shipped PathNet+GRU weights (`compact-wide`: twelve Sim-IM buildings, the default split's test
+    sequences held out; docs/models.md, Shipped weights)."""
     return Path(str(resources.files("realim.models").joinpath("weights", REFERENCE_WEIGHTS)))
 
 
@@ -68,14 +69,15 @@ def protocol_record(protocol: Protocol) -> dict[str, Any]:
 
 
 def data_record(dataset: DatasetReader, split: str) -> dict[str, Any]:
-    """What a checkpoint keeps of its training data: the dataset's name, version and hash, and the split's."""
-    sets = dataset.split(split).sets
-    split_text = json.dumps({k: list(v) for k, v in sorted(sets.items())}, sort_keys=True)
+    """What a checkpoint keeps of its training data: the dataset's name, version and hash, and the split's name
+    (a split file's own name, not its path on the training machine) and the hash of its sets."""
+    loaded = dataset.split(split)
+    split_text = json.dumps({k: list(v) for k, v in sorted(loaded.sets.items())}, sort_keys=True)
     return {
         "name": dataset.name,
         "version": str(dataset.manifest.get("version", "")),
         "sha256": sha256_file(dataset.path / "dataset.json"),
-        "split": split,
+        "split": loaded.name,
         "split_sha256": hashlib.sha256(split_text.encode()).hexdigest(),
     }
 

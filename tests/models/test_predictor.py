@@ -103,13 +103,14 @@ def test_train_command_refuses_an_existing_output(checkpoint: Path, sim_dataset:
     assert config.exit_code == 2 and "no model config 'nope'" in config.stderr
 
 
-def test_shipped_reference_weights_are_the_compact_config_and_predict(sim_dataset: Path) -> None:
+def test_shipped_reference_weights_are_the_compact_wide_config_and_predict(sim_dataset: Path) -> None:
     path = reference_checkpoint()
     assert path.is_file() and path.stat().st_size < 5 * 2**20
     ckpt = load_checkpoint(path)
     assert ckpt.kind.value == "pathnet-gru" and ckpt.complete and ckpt.training is None
-    assert ckpt.config == load_config("compact")  # the shipped config trains the shipped weights
+    assert ckpt.config == load_config("compact-wide")  # the shipped config trains the shipped weights
     assert ckpt.protocol["sha256"] == load_protocol("realim-v1").sha256
-    assert (ckpt.data["name"], ckpt.data["split"]) == ("sim-im", "default")
+    # twelve buildings, the default split's test sequences held out (runs/results/split-wide-default.json)
+    assert (ckpt.data["name"], ckpt.data["split"]) == ("sim-im", "wide-default")
     pred = predict_checkpoint(path, open_dataset(sim_dataset), "default", "test", load_protocol("realim-v1"))
     assert np.isfinite(pred.joints).all() and pred.metadata["parameters"] == 773_907

@@ -1,3 +1,4 @@
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -12,7 +13,7 @@ from realim.benchmark.protocol import load_protocol
 from realim.errors import ModelError, OutputExistsError
 from realim.format.dataset import open_dataset
 from realim.format.skeleton import ROOT, Joint
-from realim.models.checkpoint import Checkpoint, build_model, load_checkpoint
+from realim.models.checkpoint import Checkpoint, build_model, data_record, load_checkpoint
 from realim.models.config import ModelConfig, ModelKind, PoseNetConfig, TransformerConfig, load_config
 from realim.models.heatmaps import label_heatmaps
 from realim.models.losses import heatmap_loss, weighted_sum
@@ -153,6 +154,18 @@ def test_broken_checkpoints_fail_in_one_line(tmp_path: Path) -> None:
         load_checkpoint(tmp_path / "pickled.pt")
     with pytest.raises(ModelError, match="checkpoint file is missing"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_a_split_file_is_recorded_by_its_name_and_sets_not_its_path(sim_dataset: Path, tmp_path: Path) -> None:
+    ds = open_dataset(sim_dataset)
+    doc = json.loads((sim_dataset / "splits" / "default.json").read_text()) | {"name": "mine"}
+    (tmp_path / "elsewhere.json").write_text(json.dumps(doc))
+    by_file, by_name = data_record(ds, str(tmp_path / "elsewhere.json")), data_record(ds, "default")
+    assert by_file["split"] == "mine" and str(tmp_path) not in json.dumps(by_file)
+    assert by_file["split_sha256"] == by_name["split_sha256"]  # the same sets
+    doc["sets"]["train"] = doc["sets"]["train"][1:]
+    (tmp_path / "fewer.json").write_text(json.dumps(doc))
+    assert data_record(ds, str(tmp_path / "fewer.json"))["split_sha256"] != by_name["split_sha256"]
 
 
 def _blob_windows(n: int) -> WindowTensors:
